@@ -1,0 +1,225 @@
+"""The repeated-interaction contract that every partner environment shares.
+
+One Gymnasium episode is one *interaction* of ``horizon`` steps. Between interactions the
+partner reacts to what the ego agent did: ``reset()`` first (with probability
+``switch_prob``) redraws which partner the ego agent faces, then applies that partner's
+*latent dynamics* to the interaction that just finished, which yields the partner's latent
+strategy for the next interaction. The ego agent never observes the strategy; ``info``
+exposes it (``info["strategy"]``, ``info["partner"]``) for the Oracle baseline and for
+evaluation only.
+
+A partner's dynamics is a small rule ``(strategy, interaction, rng) -> next strategy``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable, Mapping, Sequence, Union
+
+import gymnasium as gym
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Interaction:
+    """One finished interaction, as the partner sees it.
+
+    Attributes:
+        states: ``(H, obs_dim)`` — the observation after each step, so ``states[-1]`` is
+            where the ego agent ended.
+        actions: ``(H, act_dim)`` — the (clipped) actions the ego agent took.
+        rewards: ``(H,)`` — the ego agent's rewards.
+    """
+
+    states: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+
+
+Dynamics = Callable[[Any, Interaction, np.random.Generator], Any]
+"""A partner's latent dynamics: ``(strategy, finished interaction, rng) -> next strategy``."""
+
+PartnerSpec = Union[str, Sequence[str], Mapping[str, Dynamics], None]
+
+
+class PartnerEnv(gym.Env):
+    """Base class of every rili environment: a partner pool, switching, seeding and checks.
+
+    Subclasses set ``horizon``, ``observation_space``, ``action_space``, ``strategy_dim`` and
+    write the hooks below; everything about partners and the interaction contract lives here.
+
+    Args:
+        partners: the pool of partners. A name or list of names of this environment's
+            built-in partners (see ``builtin_partners()``), or a dict ``name -> dynamics``
+            for partners of your own (values may also be built-in names). Default: the
+            environment's ``default_partners``.
+        switch_prob: after each interaction the current partner is redrawn uniformly from
+            the pool with this probability (the paper uses 0.01).
+        render_mode: ``None`` or ``"rgb_array"``.
+
+    Actions outside the action space are clipped to it; an action of the wrong shape, or
+    with a NaN or infinite entry, raises ``ValueError``.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
+    horizon: int
+    strategy_dim: int
+    default_partners: tuple[str, ...] = ("dynamics1", "dynamics2", "dynamics3")
+
+    def __init__(
+        self,
+        partners: PartnerSpec = None,
+        switch_prob: float = 0.01,
+        render_mode: str | None = None,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"unknown render_mode {render_mode!r}; accepted: None, "
+                + ", ".join(repr(m) for m in self.metadata["render_modes"])
+            )
+        switch_prob = float(switch_prob)
+        if not 0.0 <= switch_prob <= 1.0:
+            raise ValueError(f"switch_prob must lie in [0, 1], got {switch_prob}")
+        self.render_mode = render_mode
+        self.switch_prob = switch_prob
+        self.partners: dict[str, Dynamics] = self._resolve_partners(partners)
+        self._partner: str | None = None  # name of the current partner
+        self._rule: Dynamics | None = None  # and its dynamics
+        self._strategy: Any = None
+        self._finished: Interaction | None = None
+        self._t = self.horizon  # no interaction in progress until reset()
+        self.interaction_index = -1
+
+    # ------------------------------------------------------------------ hooks
+    def builtin_partners(self) -> dict[str, Dynamics]:
+        """The partners this environment knows by name (``name -> dynamics``)."""
+        raise NotImplementedError
+
+    def initial_strategy(self, rng: np.random.Generator) -> Any:
+        """The partner's strategy at the very first interaction."""
+        raise NotImplementedError
+
+    def strategy_vector(self, strategy: Any) -> np.ndarray:
+        """A fixed-size float vector (``strategy_dim``) describing ``strategy``."""
+        raise NotImplementedError
+
+    def _begin_interaction(self) -> np.ndarray:
+        """Put the ego agent at its start for a new interaction; return the observation."""
+        raise NotImplementedError
+
+    def _advance(self, action: np.ndarray) -> tuple[np.ndarray, float]:
+        """Apply one (valid, clipped) action; return the observation and the reward."""
+        raise NotImplementedError
+
+    def _render_frame(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def _draw_partner(self, rng: np.random.Generator) -> tuple[str, Dynamics]:
+        """Which partner the ego agent faces after a switch: uniform over the pool."""
+        names = list(self.partners)
+        name = names[int(rng.integers(len(names)))]
+        return name, self.partners[name]
+
+    # -------------------------------------------------------------- Gym API
+    @property
+    def partner(self) -> str | None:
+        """Name of the current partner's dynamics (for evaluation; never observed)."""
+        return self._partner
+
+    @property
+    def strategy(self) -> Any:
+        """The partner's current latent strategy (for evaluation; never observed)."""
+        return self._strategy
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        fresh = seed is not None or self._strategy is None
+        super().reset(seed=seed)
+        rng = self.np_random
+        if fresh:
+            self._partner, self._rule = self._draw_partner(rng)
+            self._strategy = self.initial_strategy(rng)
+            self.interaction_index = 0
+        elif self._finished is not None:
+            # The paper's order: the partner may change first, then (new or not) it reacts.
+            if self.switch_prob > 0 and rng.random() < self.switch_prob:
+                self._partner, self._rule = self._draw_partner(rng)
+            self._strategy = self._rule(self._strategy, self._finished, rng)
+            self.interaction_index += 1
+        # A reset in the middle of an interaction discards it: the partner reacts only to
+        # finished interactions.
+        self._finished = None
+        self._t = 0
+        obs_dim = self.observation_space.shape[0]
+        act_dim = self.action_space.shape[0]
+        self._states = np.zeros((self.horizon, obs_dim), dtype=np.float64)
+        self._actions = np.zeros((self.horizon, act_dim), dtype=np.float64)
+        self._rewards = np.zeros(self.horizon, dtype=np.float64)
+        obs = self._begin_interaction()
+        return np.asarray(obs, dtype=np.float32), self._info()
+
+    def step(self, action):
+        if self._t >= self.horizon:
+            raise RuntimeError("the interaction is over (or never began): call reset() first")
+        action = self._check_action(action)
+        obs, reward = self._advance(action)
+        self._states[self._t] = obs
+        self._actions[self._t] = action
+        self._rewards[self._t] = reward
+        self._t += 1
+        truncated = self._t == self.horizon
+        if truncated:
+            self._finished = Interaction(self._states.copy(), self._actions.copy(), self._rewards.copy())
+        return np.asarray(obs, dtype=np.float32), float(reward), False, truncated, self._info()
+
+    def render(self):
+        if self.render_mode == "rgb_array":
+            return self._render_frame()
+        return None
+
+    # -------------------------------------------------------------- helpers
+    def _info(self) -> dict:
+        return {
+            "strategy": np.asarray(self.strategy_vector(self._strategy), dtype=np.float32),
+            "partner": self._partner,
+            "interaction": self.interaction_index,
+        }
+
+    def _check_action(self, action) -> np.ndarray:
+        a = np.asarray(action, dtype=np.float64)
+        shape = self.action_space.shape
+        if a.shape != shape:
+            raise ValueError(f"action must have shape {shape}, got shape {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be finite, got {a.tolist()} (NaN or infinite entries)")
+        return np.clip(a, self.action_space.low, self.action_space.high)
+
+    def _resolve_partners(self, partners: PartnerSpec) -> dict[str, Dynamics]:
+        builtin = self.builtin_partners()
+        if partners is None:
+            partners = list(self.default_partners)
+        if isinstance(partners, str):
+            partners = [partners]
+        if isinstance(partners, Mapping):
+            items = list(partners.items())
+        else:
+            items = [(name, name) for name in partners]
+        if not items:
+            raise ValueError("partners must name at least one partner")
+        pool: dict[str, Dynamics] = {}
+        for name, rule in items:
+            if not isinstance(name, str):
+                raise ValueError(f"partner names must be strings, got {name!r}")
+            if isinstance(rule, str):
+                if rule not in builtin:
+                    raise ValueError(
+                        f"unknown partner {rule!r} for {type(self).__name__}; "
+                        f"accepted: {', '.join(builtin)} (or a dict name -> dynamics of your own)"
+                    )
+                rule = builtin[rule]
+            elif not callable(rule):
+                raise ValueError(
+                    f"partner {name!r} must be a built-in name or a callable "
+                    f"(strategy, interaction, rng) -> next strategy, got {type(rule).__name__}"
+                )
+            pool[name] = rule
+        return pool
