@@ -1,10 +1,12 @@
 """The repeated-interaction contract, checked on every registered environment."""
 
+import copy
 import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.utils import env_checker
 from gymnasium.utils.env_checker import check_env
 
 import rili
@@ -22,9 +24,20 @@ def make(name, **kwargs):
         pytest.skip(f"{name}: {exc}")
 
 
+def _step_determinism_allowing_one_step(env, seed=123):
+    """Gymnasium's determinism check, minus its assertion that step 1 cannot truncate."""
+    env.action_space.seed(seed)
+    action = env.action_space.sample()
+    first = copy.deepcopy([env.reset(seed=seed), env.step(action)])
+    second = [env.reset(seed=seed), env.step(action)]
+    assert env_checker.data_equivalence(first, second), "step is not deterministic for a seed"
+
+
 @pytest.mark.parametrize("name", NAMES)
-def test_check_env(name):
+def test_check_env(name, monkeypatch):
     env = make(name, render_mode="rgb_array")
+    if env.horizon == 1:  # Tower: one arrangement per interaction, so step 1 truncates by design
+        monkeypatch.setattr(env_checker, "check_step_determinism", _step_determinism_allowing_one_step)
     with warnings.catch_warnings():
         warnings.simplefilter("error", category=UserWarning)
         check_env(env, skip_render_check=False)

@@ -171,6 +171,28 @@ class PartnerEnv(gym.Env):
             self._finished = Interaction(self._states.copy(), self._actions.copy(), self._rewards.copy())
         return np.asarray(obs, dtype=np.float32), float(reward), False, truncated, self._info()
 
+    def get_partner_state(self) -> dict:
+        """What the partner carries between interactions (for checkpoints; picklable for built-ins)."""
+        return {
+            "partner": self._partner,
+            # A partner outside the pool (Circle-N draws fresh ones) is saved with its rule.
+            "rule": None if self._partner in self.partners else self._rule,
+            "strategy": self._strategy,
+            "finished": self._finished,
+            "interaction_index": self.interaction_index,
+            "rng": self.np_random.bit_generator.state,
+        }
+
+    def set_partner_state(self, state: dict) -> None:
+        """Restore :meth:`get_partner_state`; the next ``reset()`` continues that stream exactly."""
+        self._partner = state["partner"]
+        self._rule = state["rule"] if state["rule"] is not None else self.partners[state["partner"]]
+        self._strategy = state["strategy"]
+        self._finished = state["finished"]
+        self.interaction_index = state["interaction_index"]
+        self.np_random.bit_generator.state = state["rng"]
+        self._t = self.horizon
+
     def render(self):
         if self.render_mode == "rgb_array":
             return self._render_frame()

@@ -1,0 +1,437 @@
+"""The ego agent: one SAC core whose policy may be conditioned on a latent strategy.
+
+Reading order: ``__init__`` builds the networks for the configured latent; ``learn`` runs
+interactions and calls ``_update``; ``_update`` is the paper's method in one place — the
+encoder/decoder step on Equation 1, then SAC on Equation 2, whose critic bootstraps across the
+boundary of an interaction into the next interaction's first state and latent strategy;
+``evaluate`` measures cost per partner; ``save``/``load`` hold everything needed to resume.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import pickle
+import time
+from collections import deque
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+import rili.envs
+from rili.agents.buffer import InteractionBuffer
+from rili.agents.config import AgentConfig, make_config
+from rili.agents.networks import Actor, Decoder, Encoder, TwinCritic
+from rili.envs.core import PartnerEnv
+from rili.io import atomic_torch_save
+
+CHECKPOINT_FORMAT = "rili-checkpoint-v1"
+
+
+class Agent:
+    """An ego agent for one environment and one algorithm (``sac``, ``oracle``, ``lili``, ``sili``, ``rili``).
+
+    Args:
+        env: short name (``"circle"``) or Gymnasium id of a rili environment.
+        algorithm: a name in :data:`rili.agents.config.ALGORITHMS`.
+        seed: seeds the environment's stream, the network initialisation and all sampling.
+        env_kwargs: keyword arguments of the environment (``partners``, ``switch_prob``, ...).
+        **overrides: fields of :class:`~rili.agents.config.AgentConfig`.
+
+    Example::
+
+        agent = Agent("circle", "rili", seed=0)
+        agent.learn(2000)
+        print(agent.evaluate(interactions=100))
+        agent.save("runs/circle-rili/checkpoint.pt")
+    """
+
+    def __init__(self, env: str = "circle", algorithm: str = "rili", *, seed: int = 0,
+                 env_kwargs: dict[str, Any] | None = None, **overrides: Any) -> None:
+        self.algorithm = algorithm
+        self.config: AgentConfig = make_config(algorithm, **overrides)
+        self.env_name = rili.envs.env_id(env)
+        self.env_kwargs = dict(env_kwargs or {})
+        self.env: PartnerEnv = rili.envs.make(self.env_name, **self.env_kwargs)
+        self.seed = int(seed)
+        cfg = self.config
+        if cfg.device.startswith("cuda") and not torch.cuda.is_available():
+            raise ValueError(f"device {cfg.device!r} asked for, but torch sees no CUDA device; use device='cpu'")
+        if cfg.threads is not None:
+            torch.set_num_threads(cfg.threads)
+        self.device = torch.device(cfg.device)
+        self.rng = np.random.default_rng(self.seed)  # batches and random actions
+        self.torch_rng = torch.Generator(self.device).manual_seed(self.seed)  # the policy's noise
+
+        env = self.env
+        self.horizon = env.horizon
+        self.obs_dim = env.observation_space.shape[0]
+        self.act_dim = env.action_space.shape[0]
+        self.action_low = env.action_space.low.astype(np.float64)
+        self.action_high = env.action_space.high.astype(np.float64)
+        self.latent_size = {"none": 0, "oracle": env.strategy_dim, "learned": cfg.latent_dim}[cfg.latent]
+        policy_in = self.obs_dim + 1 + self.latent_size  # state, time within the interaction, latent
+
+        dev = self.device
+        with torch.random.fork_rng(devices=[]):  # seeded initialisation, global RNG untouched
+            torch.manual_seed(self.seed)
+            self.actor = Actor(policy_in, self.act_dim, cfg.hidden, self.action_low, self.action_high).to(dev)
+            self.critic = TwinCritic(policy_in, self.act_dim, cfg.hidden).to(dev)
+            self.critic_target = TwinCritic(policy_in, self.act_dim, cfg.hidden).to(dev)
+            self.buffer = InteractionBuffer(cfg.buffer_size, self.horizon, self.obs_dim, self.act_dim,
+                                            env.strategy_dim, cfg.reward_scale)
+            self.encoder: Encoder | None = None
+            self.decoder: Decoder | None = None
+            if cfg.latent == "learned":
+                self.encoder = Encoder(self.buffer.feature_dim, cfg.latent_dim, cfg.encoder_hidden).to(dev)
+                self.decoder = Decoder(self.horizon * (self.obs_dim + self.act_dim), cfg.latent_dim, self.horizon,
+                                       cfg.decoder_hidden).to(dev)
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.critic_target.requires_grad_(False)
+        self.log_alpha = torch.tensor(math.log(cfg.alpha), device=dev, requires_grad=True)
+        self.target_entropy = -float(self.act_dim)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.lr)
+
+        if cfg.latent == "learned":
+            self.latent_opt = torch.optim.Adam([*self.encoder.parameters(), *self.decoder.parameters()],
+                                               lr=cfg.latent_lr)
+
+        h = self.horizon
+        self._time = (torch.arange(h, device=dev, dtype=torch.float32) / h).view(1, h, 1)
+        # After step t the next state is s_{t+1}; after the last step it is s_0 of the next interaction.
+        self._next_time = torch.cat([torch.arange(1, h, device=dev), torch.zeros(1, device=dev)]).view(1, h, 1) / h
+        self.interactions_done = 0
+        self.updates_done = 0
+        self._update_credit = 0.0
+        self._started = False  # whether the training stream has begun (env reset with the seed)
+
+    # ----------------------------------------------------------------- acting
+    def _policy_input(self, obs: torch.Tensor, t: int, z: torch.Tensor) -> torch.Tensor:
+        time_feature = torch.full((1,), t / self.horizon, device=self.device)
+        return torch.cat([obs, time_feature, z]).unsqueeze(0)
+
+    @torch.no_grad()
+    def latent(self, history: torch.Tensor, info: dict) -> torch.Tensor:
+        """z for the interaction about to start: from the k-history (k, F) or the true strategy."""
+        if self.config.latent == "learned":
+            return self.encoder(history.to(self.device).unsqueeze(0))[0]
+        if self.config.latent == "oracle":
+            return torch.as_tensor(info["strategy"], dtype=torch.float32, device=self.device)
+        return torch.zeros(0, device=self.device)
+
+    @torch.no_grad()
+    def predict(self, obs: np.ndarray, t: int, z: torch.Tensor, deterministic: bool = True) -> np.ndarray:
+        """The action for observation ``obs`` at step ``t`` of an interaction with latent ``z``."""
+        x = self._policy_input(torch.as_tensor(obs, dtype=torch.float32, device=self.device), t, z)
+        a = self.actor.mean_action(x) if deterministic else self.actor.sample(x, self.torch_rng)[0]
+        return a[0].cpu().numpy().astype(np.float64)
+
+    def run_interaction(self, env: PartnerEnv, obs: np.ndarray, z: torch.Tensor,
+                        policy: str | Callable[[np.ndarray, int], np.ndarray] = "sample") -> dict[str, np.ndarray]:
+        """Step ``env`` through one interaction from ``obs``; ``policy`` is ``"sample"``, ``"mean"``,
+        ``"random"`` or a callable ``(obs, t) -> action``. Returns the interaction's arrays."""
+        h = self.horizon
+        out = {"obs": np.zeros((h, self.obs_dim)), "next_obs": np.zeros((h, self.obs_dim)),
+               "actions": np.zeros((h, self.act_dim)), "rewards": np.zeros(h)}
+        for t in range(h):
+            if policy == "random":
+                action = self.rng.uniform(self.action_low, self.action_high)
+            elif callable(policy):
+                action = policy(obs, t)
+            else:
+                action = self.predict(obs, t, z, deterministic=(policy == "mean"))
+            next_obs, reward, _, _, info = env.step(action)
+            out["obs"][t], out["actions"][t], out["rewards"][t] = obs, np.clip(action, self.action_low, self.action_high), reward
+            out["next_obs"][t] = next_obs
+            obs = next_obs
+        out["info"] = info
+        return out
+
+    # --------------------------------------------------------------- learning
+    def learn(self, interactions: int, progress: bool = True, log_dir: str | os.PathLike | None = None,
+              checkpoint_every: int | None = None, callback: Callable[["Agent", dict], None] | None = None) -> "Agent":
+        """Train for ``interactions`` more interactions.
+
+        Args:
+            progress: show a progress bar with the running cost.
+            log_dir: write ``progress.csv`` and TensorBoard events there, and checkpoints
+                (``checkpoint.pt``) every ``checkpoint_every`` interactions and at the end.
+            callback: called after every interaction with ``(agent, row)``.
+        """
+        from rili.logs import RunLog  # lazy: TensorBoard's import is slow
+
+        if interactions < 0:
+            raise ValueError(f"interactions must be >= 0, got {interactions}")
+        if checkpoint_every is not None and checkpoint_every < 1:
+            raise ValueError(f"checkpoint_every must be >= 1, got {checkpoint_every}")
+        log = RunLog(log_dir, resume_at=self.interactions_done) if log_dir is not None else None
+        bar = None
+        if progress:
+            from tqdm.auto import tqdm
+            bar = tqdm(total=interactions, desc=f"{self.algorithm} on {self.env_name}", unit="int")
+        cfg, env = self.config, self.env
+        recent_costs: deque[float] = deque(maxlen=50)
+        try:
+            for _ in range(interactions):
+                started = time.perf_counter()
+                if not self._started:
+                    obs, info = env.reset(seed=self.seed)
+                    self.buffer.start_stream()
+                    self._started = True
+                else:
+                    obs, info = env.reset()
+                z = self.latent(self.buffer.recent_history(cfg.history), info)
+                policy = "random" if self.interactions_done < cfg.warmup else "sample"
+                strategy, partner = info["strategy"], info["partner"]
+                step = self.run_interaction(env, obs, z, policy)
+                self.buffer.add(step["obs"], step["next_obs"], step["actions"], step["rewards"], strategy, partner)
+                self.interactions_done += 1
+
+                losses: dict[str, float] = {}
+                if self.interactions_done > cfg.warmup and self.buffer.can_sample():
+                    self._update_credit += cfg.updates_per_step * self.horizon
+                    sums: dict[str, torch.Tensor] = {}
+                    n = int(self._update_credit)
+                    for _u in range(n):
+                        for key, value in self._update().items():
+                            sums[key] = sums.get(key, 0.0) + value
+                    self._update_credit -= n
+                    losses = {key: float(value) / n for key, value in sums.items()} if n else {}
+
+                cost = -float(step["rewards"].sum())
+                recent_costs.append(cost)
+                row = {"interaction": self.interactions_done, "partner": partner, "cost": cost,
+                       "seconds": time.perf_counter() - started, **losses}
+                if log is not None:
+                    log.write(row)
+                if callback is not None:
+                    callback(self, row)
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix(cost=f"{np.mean(recent_costs):.1f}")
+                if log is not None and checkpoint_every and self.interactions_done % checkpoint_every == 0:
+                    log.flush()
+                    self.save(Path(log_dir) / "checkpoint.pt")
+        finally:
+            if bar is not None:
+                bar.close()
+            if log is not None:
+                log.close()
+        if log_dir is not None:
+            self.save(Path(log_dir) / "checkpoint.pt")
+        return self
+
+    def _update(self) -> dict[str, torch.Tensor]:
+        """One gradient update on a batch of windows of k + 1 consecutive interactions."""
+        cfg, h, dev = self.config, self.horizon, self.device
+        w = self.buffer.sample(cfg.batch_size, cfg.history, self.rng)
+        b = cfg.batch_size
+        obs, next_obs = w.obs.to(dev), w.next_obs.to(dev)
+        actions, rewards = w.actions.to(dev), w.rewards.to(dev) * cfg.reward_scale
+        stats: dict[str, torch.Tensor] = {}
+
+        # 1. The latent strategy of interaction n and of n + 1 (Equation 1 trains E and D).
+        if cfg.latent == "learned":
+            both = self.encoder(torch.cat([w.history, w.next_history]).to(dev))
+            z, z_next = both[:b], both[b:]
+            trajectory = torch.cat([next_obs.reshape(b, -1), actions.reshape(b, -1)], dim=-1)
+            latent_loss = F.mse_loss(self.decoder(trajectory, z), rewards)
+            self.latent_opt.zero_grad(set_to_none=True)
+            latent_loss.backward()
+            self.latent_opt.step()
+            z, z_next = z.detach(), z_next.detach()
+            stats["decoder_loss"] = latent_loss.detach()
+        elif cfg.latent == "oracle":
+            z, z_next = w.strategy.to(dev), w.next_strategy.to(dev)
+        else:
+            z = z_next = torch.zeros(b, 0, device=dev)
+        if cfg.stability_weight > 0:  # SILI: reward a latent strategy that stays put
+            rewards = rewards.clone()
+            rewards[:, -1] -= cfg.stability_weight * (z_next - z).pow(2).sum(-1)
+
+        # 2. SAC on every step of interaction n (Equation 2).
+        zs = z.unsqueeze(1).expand(b, h, z.shape[-1])
+        x = torch.cat([obs, self._time.expand(b, h, 1), zs], dim=-1).reshape(b * h, -1)
+        x_next = torch.cat([
+            torch.cat([next_obs[:, :-1], w.next_first_obs.to(dev).unsqueeze(1)], dim=1),
+            self._next_time.expand(b, h, 1),
+            torch.cat([zs[:, :-1], z_next.unsqueeze(1)], dim=1),
+        ], dim=-1).reshape(b * h, -1)
+        a = actions.reshape(b * h, -1)
+        alpha = self.log_alpha.exp().detach()
+        with torch.no_grad():
+            a_next, logp_next = self.actor.sample(x_next, self.torch_rng)
+            q1_next, q2_next = self.critic_target(x_next, a_next)
+            target = rewards.reshape(-1) + cfg.gamma * (torch.min(q1_next, q2_next) - alpha * logp_next)
+        q1, q2 = self.critic(x, a)
+        critic_loss = F.mse_loss(q1, target) + F.mse_loss(q2, target)
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_opt.step()
+
+        a_new, logp = self.actor.sample(x, self.torch_rng)
+        q1_new, q2_new = self.critic(x, a_new)
+        actor_loss = (alpha * logp - torch.min(q1_new, q2_new)).mean()
+        self.actor_opt.zero_grad(set_to_none=True)
+        actor_loss.backward(inputs=list(self.actor.parameters()))  # the critic's weights need no gradient here
+        self.actor_opt.step()
+
+        if cfg.autotune_alpha:
+            alpha_loss = -(self.log_alpha * (logp.detach() + self.target_entropy)).mean()
+            self.alpha_opt.zero_grad(set_to_none=True)
+            alpha_loss.backward()
+            self.alpha_opt.step()
+
+        with torch.no_grad():
+            torch._foreach_lerp_(list(self.critic_target.parameters()), list(self.critic.parameters()), cfg.tau)
+        self.updates_done += 1
+        stats.update(critic_loss=critic_loss.detach(), actor_loss=actor_loss.detach(), alpha=alpha)
+        return stats
+
+    # ------------------------------------------------------------- evaluation
+    def evaluate(self, partners: list[str] | None = None, interactions: int = 100, seed: int = 12345,
+                 deterministic: bool = True) -> dict[str, dict[str, Any]]:
+        """Mean cost per interaction against each partner, with no switching and a fresh history.
+
+        Returns ``{partner: {"mean_cost", "sem", "n", "costs"}}``; the cost is the negative reward
+        of a whole interaction, as in the paper. Nothing is learned.
+        """
+        if interactions < 1:
+            raise ValueError(f"interactions must be >= 1, got {interactions}")
+        results = {}
+        for name in partners or list(self.env.partners):
+            env = self.make_env(partner=name, switch_prob=0.0)
+            costs = self.rollout(env, interactions, seed=seed, policy="mean" if deterministic else "sample")["costs"]
+            env.close()
+            results[name] = {"mean_cost": float(np.mean(costs)),
+                             "sem": float(np.std(costs, ddof=1) / math.sqrt(len(costs))) if len(costs) > 1 else 0.0,
+                             "n": len(costs), "costs": costs}
+        return results
+
+    def make_env(self, partner: str | None = None, **overrides: Any) -> PartnerEnv:
+        """A new environment like the training one; ``partner`` alone in its pool if given."""
+        kwargs = {**self.env_kwargs, **overrides}
+        if partner is not None:
+            pool = self.env.partners
+            if partner in pool:
+                kwargs["partners"] = {partner: pool[partner]}
+            elif partner in self.env.builtin_partners():
+                kwargs["partners"] = [partner]
+            else:
+                raise ValueError(f"unknown partner {partner!r}; accepted: "
+                                 f"{', '.join(dict.fromkeys([*pool, *self.env.builtin_partners()]))}")
+        return rili.envs.make(self.env_name, **kwargs)
+
+    def rollout(self, env: PartnerEnv, interactions: int, seed: int | None = None,
+                policy: str = "mean") -> dict[str, list]:
+        """Play ``interactions`` interactions in ``env`` from a fresh history, learning nothing."""
+        history: deque[torch.Tensor] = deque(maxlen=self.config.history)
+        costs, partners = [], []
+        obs, info = env.reset(seed=seed)
+        for i in range(interactions):
+            if i:
+                obs, info = env.reset()
+            hist = torch.zeros(self.config.history, self.buffer.feature_dim)
+            for j, feats in enumerate(reversed(history)):
+                hist[-1 - j] = feats
+            z = self.latent(hist, info)
+            step = self.run_interaction(env, obs, z, policy)
+            history.append(self.buffer.interaction_features(step["next_obs"], step["actions"], step["rewards"]))
+            costs.append(-float(step["rewards"].sum()))
+            partners.append(info["partner"])
+        return {"costs": costs, "partners": partners}
+
+    # ------------------------------------------------------------ checkpoints
+    def _modules(self) -> dict[str, Any]:
+        mods = {"actor": self.actor, "critic": self.critic, "critic_target": self.critic_target,
+                "actor_opt": self.actor_opt, "critic_opt": self.critic_opt, "alpha_opt": self.alpha_opt}
+        if self.encoder is not None:
+            mods.update(encoder=self.encoder, decoder=self.decoder, latent_opt=self.latent_opt)
+        return mods
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to continue training exactly where it stopped."""
+        return {
+            "format": CHECKPOINT_FORMAT,
+            "algorithm": self.algorithm,
+            "config": self.config.to_dict(),
+            "env": self.env_name,
+            "env_kwargs": portable_env_kwargs(self.env_kwargs),
+            "seed": self.seed,
+            "modules": {name: m.state_dict() for name, m in self._modules().items()},
+            "log_alpha": self.log_alpha.detach().cpu(),
+            "buffer": self.buffer.state_dict(),
+            "counters": {"interactions": self.interactions_done, "updates": self.updates_done,
+                         "update_credit": self._update_credit, "started": self._started},
+            "rng": {"numpy": self.rng.bit_generator.state, "torch": self.torch_rng.get_state()},
+            "env_state": self.env.get_partner_state() if self._started else None,
+        }
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write a checkpoint atomically (a crash mid-write leaves the previous one intact)."""
+        return atomic_torch_save(self.state_dict(), path)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike, device: str | None = None, **env_kwargs: Any) -> "Agent":
+        """Rebuild an agent from :meth:`save`; ``env_kwargs`` override the saved ones (for
+        partners of your own, which are saved by name only when they cannot be pickled)."""
+        state = read_checkpoint(path)
+        config = dict(state["config"])
+        if device is not None:
+            config["device"] = device
+        algorithm = state["algorithm"]
+        agent = cls(state["env"], algorithm, seed=state["seed"], env_kwargs={**state["env_kwargs"], **env_kwargs},
+                    **{k: v for k, v in config.items()})
+        agent.load_state_dict(state)
+        return agent
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if state.get("env") != self.env_name:
+            raise ValueError(f"checkpoint is for {state.get('env')!r}, this agent for {self.env_name!r}")
+        for name, module in self._modules().items():
+            if name not in state["modules"]:
+                raise ValueError(f"checkpoint has no {name!r}: it is from another algorithm ({state['algorithm']})")
+            module.load_state_dict(state["modules"][name])
+        with torch.no_grad():
+            self.log_alpha.copy_(state["log_alpha"])
+        self.buffer.load_state_dict(state["buffer"])
+        counters = state["counters"]
+        self.interactions_done, self.updates_done = counters["interactions"], counters["updates"]
+        self._update_credit, self._started = counters["update_credit"], counters["started"]
+        self.rng.bit_generator.state = state["rng"]["numpy"]
+        self.torch_rng.set_state(state["rng"]["torch"])
+        if state["env_state"] is not None:
+            self.env.set_partner_state(state["env_state"])
+
+
+def portable_env_kwargs(env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """``env_kwargs`` as saved: partners of your own that cannot be pickled are saved by name."""
+    try:
+        pickle.dumps(env_kwargs)
+        return env_kwargs
+    except Exception:
+        partners = env_kwargs.get("partners")
+        names = list(partners) if isinstance(partners, dict) else partners
+        return {**env_kwargs, "partners": names}
+
+
+def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
+    """Load a checkpoint file, with a clear error if it is missing, corrupt or not rili's."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "checkpoint.pt"
+    if not path.exists():
+        raise FileNotFoundError(f"no checkpoint at {path}")
+    try:
+        # Our own checkpoints hold numpy RNG states and partner rules: only load files you trust.
+        state = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # torch raises many kinds for a damaged file
+        raise ValueError(f"{path} is not a readable rili checkpoint (corrupt or truncated?): {exc}") from None
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path} is not a rili checkpoint (expected format {CHECKPOINT_FORMAT})")
+    return state

@@ -1,0 +1,116 @@
+"""One agent, five algorithms: the baselines are configurations of the same SAC core.
+
+=======  ===========================================================================
+sac      no latent at all: pi(a | s)
+oracle   the policy is given the partner's true strategy (``info["strategy"]``)
+lili     a learned latent from the previous interaction only (k = 1)
+sili     LILI plus a reward for a stable latent (penalises the change of z between interactions)
+rili     a learned latent from a GRU over the last k = 4 interactions
+=======  ===========================================================================
+
+A new variant is one more entry in :data:`ALGORITHMS`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+LATENTS = ("none", "oracle", "learned")
+
+
+@dataclass
+class AgentConfig:
+    """Every hyperparameter of the agent; defaults are the paper's setting.
+
+    Attributes:
+        latent: ``"none"`` (SAC), ``"oracle"`` (true strategy) or ``"learned"`` (encoder).
+        history: k, the interactions the encoder reads.
+        latent_dim: size of z (the paper: 10).
+        stability_weight: SILI's weight on ``-|z^{i+1} - z^i|^2`` added to the last reward of an interaction.
+        hidden: width of the actor's and critics' two hidden layers (256).
+        encoder_hidden: width of the GRU.
+        decoder_hidden: width of the decoder's two hidden layers (64).
+        batch_size: windows of k + 1 interactions per update (50); each brings H transitions.
+        gamma: discount per step; it runs across interactions, so influence on the next one is valued.
+        tau: Polyak rate of the target critics.
+        lr, latent_lr: Adam learning rates of SAC and of the encoder/decoder.
+        alpha: initial entropy temperature; ``autotune_alpha`` tunes it towards ``-act_dim``.
+        reward_scale: rewards are multiplied by this before entering the losses (Circle's are ~ -100).
+        warmup: interactions of uniformly random actions before updates start.
+        updates_per_step: gradient updates per environment step (1, as in the paper).
+        buffer_size: interactions kept in the replay buffer.
+        device: ``"cpu"`` or ``"cuda"``.
+        threads: torch intra-op threads (``None``: leave torch's default).
+    """
+
+    latent: str = "learned"
+    history: int = 4
+    latent_dim: int = 10
+    stability_weight: float = 0.0
+    hidden: int = 256
+    encoder_hidden: int = 128
+    decoder_hidden: int = 64
+    batch_size: int = 50
+    gamma: float = 0.99
+    tau: float = 0.005
+    lr: float = 3e-4
+    latent_lr: float = 1e-3
+    alpha: float = 0.1
+    autotune_alpha: bool = True
+    reward_scale: float = 0.01
+    warmup: int = 20
+    updates_per_step: float = 1.0
+    buffer_size: int = 100_000
+    device: str = "cpu"
+    threads: int | None = None
+
+    def validate(self) -> "AgentConfig":
+        """Raise ``ValueError`` naming any impossible value; return self."""
+        checks = [
+            (self.latent in LATENTS, f"latent must be one of {', '.join(LATENTS)}, got {self.latent!r}"),
+            (self.history >= 1, f"history (k) must be at least 1, got {self.history}"),
+            (self.latent_dim >= 1, f"latent_dim must be at least 1, got {self.latent_dim}"),
+            (self.stability_weight >= 0, f"stability_weight must be >= 0, got {self.stability_weight}"),
+            (min(self.hidden, self.encoder_hidden, self.decoder_hidden) >= 1, "network widths must be >= 1"),
+            (self.batch_size >= 1, f"batch_size must be at least 1, got {self.batch_size}"),
+            (0.0 <= self.gamma < 1.0, f"gamma must lie in [0, 1), got {self.gamma}"),
+            (0.0 < self.tau <= 1.0, f"tau must lie in (0, 1], got {self.tau}"),
+            (self.lr > 0 and self.latent_lr > 0, "learning rates must be positive"),
+            (self.alpha > 0, f"alpha must be positive, got {self.alpha}"),
+            (self.reward_scale > 0, f"reward_scale must be positive, got {self.reward_scale}"),
+            (self.warmup >= 0, f"warmup must be >= 0, got {self.warmup}"),
+            (self.updates_per_step >= 0, f"updates_per_step must be >= 0, got {self.updates_per_step}"),
+            (self.buffer_size >= 2, f"buffer_size must be at least 2 interactions, got {self.buffer_size}"),
+            (self.device == "cpu" or self.device.startswith("cuda"), f"device must be 'cpu' or 'cuda[:N]', got {self.device!r}"),
+            (self.threads is None or self.threads >= 1, f"threads must be >= 1, got {self.threads}"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ValueError(message)
+        return self
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+# The algorithms: overrides of AgentConfig's defaults.
+ALGORITHMS: dict[str, dict[str, Any]] = {
+    "sac": {"latent": "none"},
+    "oracle": {"latent": "oracle"},
+    "lili": {"latent": "learned", "history": 1},
+    "sili": {"latent": "learned", "history": 1, "stability_weight": 1.0},
+    "rili": {"latent": "learned", "history": 4},
+}
+
+
+def make_config(algorithm: str, **overrides: Any) -> AgentConfig:
+    """The config of ``algorithm`` with ``overrides`` applied (unknown keys are an error)."""
+    if algorithm not in ALGORITHMS:
+        raise ValueError(f"unknown algorithm {algorithm!r}; accepted: {', '.join(ALGORITHMS)}")
+    fields = {f.name for f in dataclasses.fields(AgentConfig)}
+    unknown = sorted(set(overrides) - fields)
+    if unknown:
+        raise ValueError(f"unknown agent parameter(s) {unknown}; accepted: {', '.join(sorted(fields))}")
+    return AgentConfig(**{**ALGORITHMS[algorithm], **overrides}).validate()

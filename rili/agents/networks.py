@@ -1,0 +1,103 @@
+"""The networks of the paper's Implementation paragraph.
+
+- :class:`Encoder` E: a GRU over the last k interactions that predicts the latent strategy z.
+- :class:`Decoder` D: an MLP (2 x 64) that reconstructs an interaction's H rewards from its
+  states, actions and z.
+- :class:`Actor` pi(a | s, z) and :class:`TwinCritic` Q1, Q2 (s, z, a): SAC's MLPs (2 x 256).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
+
+
+def mlp(in_dim: int, hidden: int, out_dim: int, layers: int = 2) -> nn.Sequential:
+    """``layers`` hidden layers of width ``hidden`` with ReLU, then a linear output."""
+    modules: list[nn.Module] = []
+    for i in range(layers):
+        modules += [nn.Linear(in_dim if i == 0 else hidden, hidden), nn.ReLU()]
+    modules.append(nn.Linear(hidden, out_dim))
+    return nn.Sequential(*modules)
+
+
+class Encoder(nn.Module):
+    """E(tau^{i-k}, ..., tau^{i-1}) -> z^i.
+
+    Each interaction enters the GRU as one step: its states, actions and (scaled) rewards
+    flattened into a vector, so the recurrence runs over the k interactions of the history.
+    Interactions missing at the start of a stream enter as zeros.
+    """
+
+    def __init__(self, interaction_dim: int, latent_dim: int, hidden: int = 128) -> None:
+        super().__init__()
+        self.embed = nn.Sequential(nn.Linear(interaction_dim, hidden), nn.ReLU())
+        self.gru = nn.GRU(hidden, hidden, batch_first=True)
+        self.head = nn.Linear(hidden, latent_dim)
+
+    def forward(self, history: torch.Tensor) -> torch.Tensor:
+        """``history``: (B, k, interaction_dim), oldest first. Returns z: (B, latent_dim)."""
+        _, last = self.gru(self.embed(history))
+        return self.head(last[-1])
+
+
+class Decoder(nn.Module):
+    """D(xi^i, z^i) -> (r_1, ..., r_H): rewards of an interaction from its states, actions and z."""
+
+    def __init__(self, trajectory_dim: int, latent_dim: int, horizon: int, hidden: int = 64) -> None:
+        super().__init__()
+        self.net = mlp(trajectory_dim + latent_dim, hidden, horizon)
+
+    def forward(self, trajectory: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([trajectory, z], dim=-1))
+
+
+class Actor(nn.Module):
+    """A tanh-squashed Gaussian policy, rescaled to the action box."""
+
+    def __init__(self, in_dim: int, act_dim: int, hidden: int, low, high) -> None:
+        super().__init__()
+        self.trunk = mlp(in_dim, hidden, 2 * act_dim)
+        low = torch.as_tensor(low, dtype=torch.float32)
+        high = torch.as_tensor(high, dtype=torch.float32)
+        self.register_buffer("scale", (high - low) / 2)
+        self.register_buffer("center", (high + low) / 2)
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        mean, log_std = self.trunk(x).chunk(2, dim=-1)
+        return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
+
+    def sample(self, x: torch.Tensor, generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """A reparameterised action and its log-probability (B,)."""
+        mean, log_std = self(x)
+        std = log_std.exp()
+        noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
+        u = mean + std * noise
+        a = torch.tanh(u)
+        # log N(u; mean, std) - log |d tanh(u)/du| - log |scale|, summed over action dims.
+        log_prob = (
+            -0.5 * ((u - mean) / std).pow(2) - log_std - 0.5 * math.log(2 * math.pi)
+            - 2.0 * (math.log(2.0) - u - nn.functional.softplus(-2.0 * u))
+        ).sum(-1) - torch.log(self.scale).sum()
+        return a * self.scale + self.center, log_prob
+
+    def mean_action(self, x: torch.Tensor) -> torch.Tensor:
+        mean, _ = self(x)
+        return torch.tanh(mean) * self.scale + self.center
+
+
+class TwinCritic(nn.Module):
+    """Two Q-networks Q(s, z, a) trained together; the target takes their minimum."""
+
+    def __init__(self, in_dim: int, act_dim: int, hidden: int) -> None:
+        super().__init__()
+        self.q1 = mlp(in_dim + act_dim, hidden, 1)
+        self.q2 = mlp(in_dim + act_dim, hidden, 1)
+
+    def forward(self, x: torch.Tensor, a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        xa = torch.cat([x, a], dim=-1)
+        return self.q1(xa).squeeze(-1), self.q2(xa).squeeze(-1)

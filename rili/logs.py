@@ -1,0 +1,67 @@
+"""Per-interaction training logs: a CSV file and TensorBoard events in a run directory."""
+
+from __future__ import annotations
+
+import csv
+import os
+from pathlib import Path
+from typing import Any
+
+from rili.io import atomic_write_text
+
+COLUMNS = ["interaction", "partner", "cost", "seconds", "decoder_loss", "critic_loss", "actor_loss", "alpha"]
+
+
+class RunLog:
+    """Appends one row per interaction to ``progress.csv`` and to TensorBoard (``tb/``).
+
+    ``resume_at``: the interaction count of the checkpoint being resumed; rows written after
+    it (by the run that was killed) are dropped, since the resumed run writes them again.
+    """
+
+    def __init__(self, directory: str | os.PathLike, resume_at: int = 0, tensorboard: bool = True) -> None:
+        self.directory = Path(directory)
+        self.directory.mkdir(parents=True, exist_ok=True)
+        self.path = self.directory / "progress.csv"
+        self._truncate(resume_at)
+        new = not self.path.exists()
+        self._file = open(self.path, "a", newline="")
+        self._csv = csv.DictWriter(self._file, fieldnames=COLUMNS, extrasaction="ignore")
+        if new:
+            self._csv.writeheader()
+        self._tb = None
+        if tensorboard:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self._tb = SummaryWriter(str(self.directory / "tb"), purge_step=resume_at + 1 if resume_at else None)
+
+    def _truncate(self, resume_at: int) -> None:
+        if not self.path.exists():
+            return
+        with open(self.path, newline="") as f:
+            rows = list(csv.DictReader(f))
+        keep = [r for r in rows if r.get("interaction", "").isdigit() and int(r["interaction"]) <= resume_at]
+        if len(keep) == len(rows):
+            return
+        lines = [",".join(COLUMNS)] + [",".join(str(r.get(c, "")) for c in COLUMNS) for r in keep]
+        atomic_write_text(self.path, "\n".join(lines) + "\n")
+
+    def write(self, row: dict[str, Any]) -> None:
+        self._csv.writerow(row)
+        if self._tb is not None:
+            step = int(row["interaction"])
+            for key, value in row.items():
+                if key not in ("interaction", "partner") and isinstance(value, (int, float)):
+                    self._tb.add_scalar(f"train/{key}", value, step)
+
+    def flush(self) -> None:
+        self._file.flush()
+        os.fsync(self._file.fileno())
+        if self._tb is not None:
+            self._tb.flush()
+
+    def close(self) -> None:
+        self.flush()
+        self._file.close()
+        if self._tb is not None:
+            self._tb.close()
