@@ -132,9 +132,11 @@ class Agent:
         return a[0].cpu().numpy().astype(np.float64)
 
     def run_interaction(self, env: PartnerEnv, obs: np.ndarray, z: torch.Tensor,
-                        policy: str | Callable[[np.ndarray, int], np.ndarray] = "sample") -> dict[str, np.ndarray]:
+                        policy: str | Callable[[np.ndarray, int], np.ndarray] = "sample",
+                        frames: list | None = None) -> dict[str, np.ndarray]:
         """Step ``env`` through one interaction from ``obs``; ``policy`` is ``"sample"``, ``"mean"``,
-        ``"random"`` or a callable ``(obs, t) -> action``. Returns the interaction's arrays."""
+        ``"random"`` or a callable ``(obs, t) -> action``. Returns the interaction's arrays; appends
+        a rendered frame after every step to ``frames`` if given."""
         h = self.horizon
         out = {"obs": np.zeros((h, self.obs_dim)), "next_obs": np.zeros((h, self.obs_dim)),
                "actions": np.zeros((h, self.act_dim)), "rewards": np.zeros(h)}
@@ -149,6 +151,8 @@ class Agent:
             out["obs"][t], out["actions"][t], out["rewards"][t] = obs, np.clip(action, self.action_low, self.action_high), reward
             out["next_obs"][t] = next_obs
             obs = next_obs
+            if frames is not None:
+                frames.append(env.render())
         out["info"] = info
         return out
 
@@ -328,10 +332,13 @@ class Agent:
         return rili.envs.make(self.env_name, **kwargs)
 
     def rollout(self, env: PartnerEnv, interactions: int, seed: int | None = None,
-                policy: str = "mean") -> dict[str, list]:
-        """Play ``interactions`` interactions in ``env`` from a fresh history, learning nothing."""
+                policy: str = "mean", render: bool = False) -> dict[str, list]:
+        """Play ``interactions`` interactions in ``env`` from a fresh history, learning nothing.
+
+        Returns ``{"costs", "partners"}`` per interaction, and ``"frames"`` if ``render``."""
         history: deque[torch.Tensor] = deque(maxlen=self.config.history)
         costs, partners = [], []
+        frames: list | None = [] if render else None
         obs, info = env.reset(seed=seed)
         for i in range(interactions):
             if i:
@@ -340,11 +347,16 @@ class Agent:
             for j, feats in enumerate(reversed(history)):
                 hist[-1 - j] = feats
             z = self.latent(hist, info)
-            step = self.run_interaction(env, obs, z, policy)
+            if frames is not None:
+                frames.append(env.render())
+            step = self.run_interaction(env, obs, z, policy, frames)
             history.append(self.buffer.interaction_features(step["next_obs"], step["actions"], step["rewards"]))
             costs.append(-float(step["rewards"].sum()))
             partners.append(info["partner"])
-        return {"costs": costs, "partners": partners}
+        result = {"costs": costs, "partners": partners}
+        if frames is not None:
+            result["frames"] = frames
+        return result
 
     # ------------------------------------------------------------ checkpoints
     def _modules(self) -> dict[str, Any]:
