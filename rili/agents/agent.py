@@ -22,7 +22,7 @@ import torch
 import torch.nn.functional as F
 
 import rili.envs
-from rili.agents.buffer import InteractionBuffer
+from rili.agents.buffer import InteractionBuffer, Windows
 from rili.agents.config import AgentConfig, make_config
 from rili.agents.networks import Actor, Decoder, Encoder, TwinCritic
 from rili.envs.core import PartnerEnv
@@ -230,6 +230,27 @@ class Agent:
             self.save(Path(log_dir) / "checkpoint.pt")
         return self
 
+    @staticmethod
+    def decoder_input(next_obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """The decoder's trajectory xi: (B, H, obs) states and (B, H, act) actions flattened to (B, H * (obs + act))."""
+        b = next_obs.shape[0]
+        return torch.cat([next_obs.reshape(b, -1), actions.reshape(b, -1)], dim=-1)
+
+    def latent_update(self, w: Windows) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """One Adam step of Equation 1 on the encoder and decoder from windows ``w``.
+
+        Returns z of interactions n and n + 1 (detached) and the loss; RILI-Transfer calls this alone.
+        """
+        dev, b = self.device, w.rewards.shape[0]
+        both = self.encoder(torch.cat([w.history, w.next_history]).to(dev))
+        z, z_next = both[:b], both[b:]
+        trajectory = self.decoder_input(w.next_obs.to(dev), w.actions.to(dev))
+        latent_loss = F.mse_loss(self.decoder(trajectory, z), w.rewards.to(dev) * self.config.reward_scale)
+        self.latent_opt.zero_grad(set_to_none=True)
+        latent_loss.backward()
+        self.latent_opt.step()
+        return z.detach(), z_next.detach(), latent_loss.detach()
+
     def _update(self) -> dict[str, torch.Tensor]:
         """One gradient update on a batch of windows of k + 1 consecutive interactions."""
         cfg, h, dev = self.config, self.horizon, self.device
@@ -241,15 +262,7 @@ class Agent:
 
         # 1. The latent strategy of interaction n and of n + 1 (Equation 1 trains E and D).
         if cfg.latent == "learned":
-            both = self.encoder(torch.cat([w.history, w.next_history]).to(dev))
-            z, z_next = both[:b], both[b:]
-            trajectory = torch.cat([next_obs.reshape(b, -1), actions.reshape(b, -1)], dim=-1)
-            latent_loss = F.mse_loss(self.decoder(trajectory, z), rewards)
-            self.latent_opt.zero_grad(set_to_none=True)
-            latent_loss.backward()
-            self.latent_opt.step()
-            z, z_next = z.detach(), z_next.detach()
-            stats["decoder_loss"] = latent_loss.detach()
+            z, z_next, stats["decoder_loss"] = self.latent_update(w)
         elif cfg.latent == "oracle":
             z, z_next = w.strategy.to(dev), w.next_strategy.to(dev)
         else:
@@ -405,10 +418,15 @@ class Agent:
     def load_state_dict(self, state: dict[str, Any]) -> None:
         if state.get("env") != self.env_name:
             raise ValueError(f"checkpoint is for {state.get('env')!r}, this agent for {self.env_name!r}")
+        if state.get("algorithm") != self.algorithm:
+            raise ValueError(f"checkpoint is from another algorithm ({state.get('algorithm')}), this agent is {self.algorithm}")
         for name, module in self._modules().items():
             if name not in state["modules"]:
-                raise ValueError(f"checkpoint has no {name!r}: it is from another algorithm ({state['algorithm']})")
-            module.load_state_dict(state["modules"][name])
+                raise ValueError(f"checkpoint has no {name!r}: it does not fit this agent")
+            try:
+                module.load_state_dict(state["modules"][name])
+            except (RuntimeError, ValueError, KeyError) as exc:
+                raise ValueError(f"checkpoint's {name!r} does not fit this agent's networks: {exc}") from None
         with torch.no_grad():
             self.log_alpha.copy_(state["log_alpha"])
         self.buffer.load_state_dict(state["buffer"])
