@@ -15,3 +15,11 @@ def run_interaction(env, action_fn):
 @pytest.fixture
 def rng():
     return np.random.default_rng(0)
+
+
+def pytest_configure(config):
+    # Small networks on a shared 2-core machine: one intra-op thread avoids oversubscription
+    # (with other processes busy, two threads can be 20x slower).
+    import torch
+
+    torch.set_num_threads(1)

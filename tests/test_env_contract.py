@@ -18,10 +18,7 @@ NAMES = list(ENVIRONMENTS)
 
 
 def make(name, **kwargs):
-    try:
-        return rili.make(name, **kwargs)
-    except (ImportError, gym.error.Error, ModuleNotFoundError, AttributeError) as exc:  # not written yet
-        pytest.skip(f"{name}: {exc}")
+    return rili.make(name, **kwargs)
 
 
 def _step_determinism_allowing_one_step(env, seed=123):

@@ -1,0 +1,267 @@
+"""The agent: buffer windows, networks, losses, the cross-interaction target, checkpoints, resume."""
+
+import numpy as np
+import pytest
+import torch
+
+import rili
+from rili.agents import ALGORITHMS, Agent, make_config
+from rili.agents.buffer import InteractionBuffer
+from rili.agents.networks import Actor, Decoder, Encoder
+
+TINY = dict(hidden=32, encoder_hidden=16, decoder_hidden=16, batch_size=8, warmup=3, buffer_size=500)
+
+
+def fill_buffer(buffer, n, stream_breaks=()):
+    """n synthetic interactions whose rewards encode their global index."""
+    h = buffer.horizon
+    for i in range(n):
+        if i in stream_breaks:
+            buffer.start_stream()
+        obs = np.full((h, buffer.obs_dim), i, dtype=float)
+        buffer.add(obs, obs + 0.5, np.zeros((h, buffer.act_dim)), np.full(h, float(i)), np.array([i, -i]), f"p{i % 2}")
+
+
+# ------------------------------------------------------------------ buffer
+def test_windows_are_consecutive_interactions_of_one_stream():
+    buf = InteractionBuffer(100, horizon=3, obs_dim=2, act_dim=1, strategy_dim=2, reward_scale=1.0)
+    fill_buffer(buf, 60, stream_breaks={30})
+    w = buf.sample(256, k=4, rng=np.random.default_rng(0))
+    n = w.index.numpy()
+    assert not np.any(n == 29), "the last interaction of a stream has no successor to bootstrap into"
+    assert np.all(n <= 58)
+    reward_col = -1  # the features end with the interaction's (scaled) rewards
+    for b, i in enumerate(n):
+        stream_start = 0 if i < 30 else 30
+        assert w.obs[b, 0, 0] == i
+        assert w.next_first_obs[b, 0] == i + 1
+        assert w.next_strategy[b, 0] == i + 1
+        for j in range(4):  # history of n: n-4 .. n-1, zeros before the stream's start
+            src = i - 4 + j
+            expected = src if src >= stream_start else 0.0
+            assert w.history[b, j, reward_col] == expected
+            src_next = src + 1
+            expected_next = src_next if src_next >= stream_start else 0.0
+            assert w.next_history[b, j, reward_col] == expected_next
+
+
+def test_ring_buffer_never_mixes_overwritten_history():
+    buf = InteractionBuffer(10, horizon=2, obs_dim=1, act_dim=1, strategy_dim=2)
+    fill_buffer(buf, 25)
+    w = buf.sample(200, k=4, rng=np.random.default_rng(1))
+    n = w.index.numpy()
+    assert n.min() >= 15 and n.max() <= 23
+    for b, i in enumerate(n):
+        for j in range(4):
+            src = i - 4 + j
+            assert w.history[b, j, -1] == (src if src >= 15 else 0.0)
+
+
+def test_buffer_of_30000_interactions_is_small():
+    buf = InteractionBuffer(30_000, horizon=10, obs_dim=3, act_dim=3, strategy_dim=3)
+    size = sum(t.element_size() * t.nelement() for t in buf.state_dict().values() if isinstance(t, torch.Tensor))
+    assert size < 200 * 2**20
+
+
+# ---------------------------------------------------------------- networks
+def test_actor_samples_inside_the_box_with_finite_log_prob():
+    actor = Actor(5, 2, 32, low=[-0.2, -1.0], high=[0.2, 3.0])
+    a, logp = actor.sample(torch.randn(64, 5) * 10)
+    assert a.shape == (64, 2) and logp.shape == (64,)
+    assert torch.all(a[:, 0].abs() <= 0.2) and torch.all((a[:, 1] >= -1) & (a[:, 1] <= 3))
+    assert torch.isfinite(logp).all()
+    m = actor.mean_action(torch.randn(3, 5))
+    assert m.shape == (3, 2)
+
+
+def test_encoder_reads_a_history_into_a_latent():
+    enc = Encoder(interaction_dim=7, latent_dim=10, hidden=16)
+    z = enc(torch.randn(4, 3, 7))
+    assert z.shape == (4, 10)
+    # The GRU is order-sensitive: the history is a sequence, not a set.
+    h = torch.randn(1, 3, 7)
+    assert not torch.allclose(enc(h), enc(h.flip(1)))
+
+
+def test_decoder_given_the_true_strategy_fits_the_rewards():
+    """If z carries the partner's location, D(xi, z) can reconstruct Circle's rewards."""
+    env = rili.make("circle", switch_prob=0.0)
+    rng = np.random.default_rng(0)
+    trajs, strategies, rewards = [], [], []
+    for i in range(300):
+        env.reset(seed=i)
+        info_strategy = env.strategy_vector(env.strategy)
+        s, a, r = [], [], []
+        for _ in range(env.horizon):
+            action = rng.uniform(-0.2, 0.2, size=2)
+            obs, rew, *_ = env.step(action)
+            s.append(obs), a.append(action), r.append(rew)
+        trajs.append(np.concatenate([np.ravel(s), np.ravel(a)]))
+        strategies.append(info_strategy)
+        rewards.append(np.array(r) * 0.01)
+    x, z, y = (torch.tensor(np.array(v), dtype=torch.float32) for v in (trajs, strategies, rewards))
+    torch.manual_seed(0)
+    dec = Decoder(x.shape[1], 2, env.horizon, hidden=64)
+    opt = torch.optim.Adam(dec.parameters(), lr=1e-2)
+    for _ in range(400):
+        loss = torch.nn.functional.mse_loss(dec(x, z), y)
+        opt.zero_grad(), loss.backward(), opt.step()
+    blind = Decoder(x.shape[1], 2, env.horizon, hidden=64)  # same data, but the strategy hidden
+    opt = torch.optim.Adam(blind.parameters(), lr=1e-2)
+    for _ in range(400):
+        blind_loss = torch.nn.functional.mse_loss(blind(x, torch.zeros_like(z)), y)
+        opt.zero_grad(), blind_loss.backward(), opt.step()
+    assert loss.item() < 0.15 * y.var().item()
+    assert loss.item() < 0.3 * blind_loss.item()
+
+
+# --------------------------------------------------------------- configs
+def test_every_algorithm_is_a_configuration_of_one_agent():
+    assert set(ALGORITHMS) == {"sac", "oracle", "lili", "sili", "rili"}
+    assert make_config("sac").latent == "none"
+    assert make_config("oracle").latent == "oracle"
+    assert make_config("lili").history == 1 and make_config("lili").stability_weight == 0
+    assert make_config("sili").history == 1 and make_config("sili").stability_weight > 0
+    assert make_config("rili").history == 4 and make_config("rili").latent_dim == 10
+
+
+@pytest.mark.parametrize("bad, match", [
+    ({"gamma": 1.5}, "gamma"), ({"batch_size": 0}, "batch_size"), ({"history": 0}, "history"),
+    ({"latent": "psychic"}, "latent must be one of"), ({"bogus": 1}, "unknown agent parameter"),
+    ({"device": "tpu"}, "device"),
+])
+def test_impossible_config_values_are_refused(bad, match):
+    with pytest.raises(ValueError, match=match):
+        make_config("rili", **bad)
+
+
+def test_unknown_algorithm_and_environment():
+    with pytest.raises(ValueError, match="unknown algorithm 'dqn'.*rili"):
+        Agent("circle", "dqn")
+    with pytest.raises(ValueError, match="unknown environment"):
+        Agent("chess", "rili")
+
+
+def test_cuda_without_a_gpu_is_a_clear_error():
+    if torch.cuda.is_available():
+        pytest.skip("a GPU is present")
+    with pytest.raises(ValueError, match="CUDA"):
+        Agent("circle", "rili", device="cuda")
+
+
+# ------------------------------------------------------- the update itself
+@pytest.mark.parametrize("algorithm", list(ALGORITHMS))
+def test_every_algorithm_learns_a_few_interactions(algorithm):
+    agent = Agent("circle", algorithm, seed=0, **TINY)
+    before = [p.detach().clone() for p in agent.actor.parameters()]
+    rows = []
+    agent.learn(8, progress=False, callback=lambda a, row: rows.append(row))
+    assert agent.updates_done == (8 - TINY["warmup"]) * agent.horizon
+    assert any(not torch.equal(b, p) for b, p in zip(before, agent.actor.parameters()))
+    assert "critic_loss" in rows[-1] and np.isfinite(rows[-1]["critic_loss"])
+    assert ("decoder_loss" in rows[-1]) == (agent.config.latent == "learned")
+
+
+def test_critic_target_crosses_the_interaction_boundary_with_the_next_latent():
+    """Eq. 2's discount runs across interactions: after the last step the critic bootstraps
+    into s_0 of interaction n + 1 with z^{n+1}."""
+    agent = Agent("circle", "oracle", seed=0, **TINY)
+    agent.learn(6, progress=False)
+    seen = {}
+    sample = agent.buffer.sample
+
+    def capture_sample(*args, **kwargs):
+        seen["w"] = sample(*args, **kwargs)
+        return seen["w"]
+
+    agent.buffer.sample = capture_sample
+    def capture_input(module, args):
+        seen.setdefault("x_next", args[0].clone())
+
+    hook = agent.critic_target.register_forward_pre_hook(capture_input)
+    agent._update()
+    hook.remove()
+    w, x_next = seen["w"], seen["x_next"]
+    b, h, d = w.obs.shape[0], agent.horizon, agent.obs_dim
+    x_next = x_next.reshape(b, h, -1)
+    # Inside the interaction: s_{t+1}, time (t+1)/H, the same latent z^n.
+    torch.testing.assert_close(x_next[:, :-1, :d], w.next_obs[:, :-1])
+    torch.testing.assert_close(x_next[:, :-1, d], torch.arange(1, h).float().expand(b, h - 1) / h)
+    torch.testing.assert_close(x_next[:, :-1, d + 1:], w.strategy.unsqueeze(1).expand(b, h - 1, 2))
+    # Across the boundary: s_0 of n + 1, time 0, the latent of n + 1.
+    torch.testing.assert_close(x_next[:, -1, :d], w.next_first_obs)
+    assert torch.all(x_next[:, -1, d] == 0)
+    torch.testing.assert_close(x_next[:, -1, d + 1:], w.next_strategy)
+
+
+# ------------------------------------------------------------ checkpoints
+def test_checkpoint_round_trip_reproduces_the_same_actions(tmp_path):
+    agent = Agent("circle", "rili", seed=1, **TINY)
+    agent.learn(10, progress=False)
+    agent.save(tmp_path / "ck.pt")
+    loaded = Agent.load(tmp_path / "ck.pt")
+    assert loaded.interactions_done == 10 and loaded.buffer.total == 10
+    for a, b in zip(agent.actor.parameters(), loaded.actor.parameters()):
+        assert torch.equal(a, b)
+    r1 = agent.evaluate(interactions=4)
+    r2 = loaded.evaluate(interactions=4)
+    assert r1 == r2
+
+
+def test_a_killed_run_resumes_and_ends_where_an_uninterrupted_run_would(tmp_path):
+    straight = Agent("circle", "rili", seed=3, **TINY)
+    straight.learn(20, progress=False)
+
+    class Killed(Exception):
+        pass
+
+    def kill_at_13(agent, row):
+        if row["interaction"] == 13:
+            raise Killed
+
+    run = tmp_path / "run"
+    killed = Agent("circle", "rili", seed=3, **TINY)
+    with pytest.raises(Killed):
+        killed.learn(20, progress=False, log_dir=run, checkpoint_every=5, callback=kill_at_13)
+    resumed = Agent.load(run / "checkpoint.pt")
+    assert resumed.interactions_done == 10  # the last checkpoint before the kill
+    resumed.learn(10, progress=False, log_dir=run, checkpoint_every=5)
+    for a, b in zip(straight._modules().values(), resumed._modules().values()):
+        for (ka, va), (kb, vb) in zip(a.state_dict().items(), b.state_dict().items()):
+            if isinstance(va, torch.Tensor):
+                torch.testing.assert_close(va, vb, rtol=0, atol=0, msg=f"{ka} differs")
+    assert torch.equal(straight.buffer.rewards[:20], resumed.buffer.rewards[:20])
+    rows = (run / "progress.csv").read_text().strip().splitlines()
+    assert [int(r.split(",")[0]) for r in rows[1:]] == list(range(1, 21))  # nothing lost, nothing twice
+
+
+def test_corrupt_missing_and_foreign_checkpoints(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no checkpoint"):
+        Agent.load(tmp_path / "nothing.pt")
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint at all")
+    with pytest.raises(ValueError, match="not a readable rili checkpoint"):
+        Agent.load(bad)
+    agent = Agent("circle", "sac", seed=0, **TINY)
+    agent.save(tmp_path / "sac.pt")
+    truncated = tmp_path / "truncated.pt"
+    truncated.write_bytes((tmp_path / "sac.pt").read_bytes()[:500])
+    with pytest.raises(ValueError, match="not a readable"):
+        Agent.load(truncated)
+    other = Agent("driving", "sac", seed=0, **TINY)
+    with pytest.raises(ValueError, match="checkpoint is for"):
+        other.load_state_dict(torch.load(tmp_path / "sac.pt", weights_only=False))
+    rili_agent = Agent("circle", "rili", seed=0, **TINY)
+    with pytest.raises(ValueError, match="another algorithm"):
+        rili_agent.load_state_dict(torch.load(tmp_path / "sac.pt", weights_only=False))
+
+
+def test_user_defined_partner_trains_and_saves(tmp_path):
+    def half_turn(angle, interaction, rng):
+        return angle + np.pi
+
+    agent = Agent("circle", "lili", seed=0, env_kwargs={"partners": {"mine": half_turn}}, **TINY)
+    agent.learn(5, progress=False)
+    agent.save(tmp_path / "ck.pt")
+    loaded = Agent.load(tmp_path / "ck.pt", partners={"mine": half_turn})
+    assert list(loaded.evaluate(interactions=2)) == ["mine"]
