@@ -1,0 +1,96 @@
+"""End-to-end runs of every CLI command on tiny budgets, and its one-line errors."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from rili.cli import main
+
+TINY = ["--set", "hidden=32", "encoder_hidden=16", "decoder_hidden=16", "batch_size=8", "warmup=3"]
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_train_evaluate_render_and_resume(tmp_path, capsys):
+    out = tmp_path / "run"
+    code, stdout, _ = run(capsys, "train", "circle", "rili", "--interactions", "12", "--out", str(out),
+                          "--checkpoint-every", "5", "--no-progress", *TINY)
+    assert code == 0, stdout
+    for name in ("run.json", "checkpoint.pt", "progress.csv"):
+        assert (out / name).exists()
+    assert any((out / "tb").iterdir())
+    assert len((out / "progress.csv").read_text().splitlines()) == 13
+
+    code, stdout, _ = run(capsys, "evaluate", str(out), "--interactions", "3", "--json")
+    report = json.loads(stdout)
+    assert set(report["partners"]) == {"dynamics1", "dynamics2", "dynamics3"}
+    assert all(r["n"] == 3 and r["mean_cost"] > 0 for r in report["partners"].values())
+
+    code, stdout, _ = run(capsys, "evaluate", str(out), "--partner", "new", "--interactions", "2")
+    assert code == 0 and "new" in stdout and "average" in stdout
+
+    code, _, _ = run(capsys, "train", "--resume", str(out), "--interactions", "15", "--no-progress")
+    assert code == 0
+    assert len((out / "progress.csv").read_text().splitlines()) == 16
+
+    gif = tmp_path / "learned.gif"
+    code, stdout, _ = run(capsys, "render", "circle", "--model", str(out), "--partner", "dynamics2",
+                          "--interactions", "2", "--out", str(gif))
+    assert code == 0 and gif.stat().st_size > 1000
+
+
+@pytest.mark.parametrize("env", ["circle", "circle-n", "driving", "robot", "tower"])
+def test_render_random_actions(env, tmp_path, capsys):
+    gif = tmp_path / f"{env}.gif"
+    code, stdout, _ = run(capsys, "render", env, "--interactions", "1", "--out", str(gif))
+    assert code == 0 and gif.stat().st_size > 1000
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["train", "pong", "rili"], "unknown environment 'pong'"),
+    (["train", "circle", "dqn"], "unknown algorithm 'dqn'; accepted: sac, oracle, lili, sili, rili"),
+    (["train", "circle", "rili", "--partners", "nobody"], "unknown partner 'nobody'"),
+    (["train", "circle", "rili", "--switch-prob", "2"], "switch_prob"),
+    (["train", "circle", "rili", "--set", "gamma=3"], "gamma"),
+    (["train", "circle", "rili", "--set", "nonsense"], "KEY=VALUE"),
+    (["evaluate", "/nonexistent/run"], "no checkpoint"),
+    (["train", "--resume", "/nonexistent/run"], "not a run directory"),
+])
+def test_bad_input_is_one_clear_line(argv, message, capsys):
+    code, _, err = run(capsys, *argv)
+    assert code == 2
+    assert message in err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_corrupt_checkpoint_is_one_clear_line(tmp_path, capsys):
+    (tmp_path / "checkpoint.pt").write_bytes(b"\x00garbage")
+    code, _, err = run(capsys, "evaluate", str(tmp_path))
+    assert code == 2 and "not a readable rili checkpoint" in err
+
+
+def test_refuses_to_overwrite_a_run(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert run(capsys, "train", "circle", "sac", "--interactions", "4", "--out", str(out), "--no-progress", *TINY)[0] == 0
+    code, _, err = run(capsys, "train", "circle", "sac", "--interactions", "4", "--out", str(out), "--no-progress")
+    assert code == 2 and "--resume" in err
+
+
+@pytest.mark.slow
+def test_demo_end_to_end_as_installed(tmp_path):
+    """The README's demo through the installed console script, on a small budget."""
+    out = tmp_path / "demo"
+    proc = subprocess.run([sys.executable, "-m", "rili.cli", "demo", "--interactions", "25", "--out", str(out),
+                           "--no-progress"], capture_output=True, text=True, timeout=600,
+                          env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert proc.returncode == 0, proc.stderr
+    for name in ("training.png", "training.pdf", "rili-circle.gif", "evaluation.txt"):
+        assert (out / name).stat().st_size > 0
+    assert "dynamics1" in (out / "evaluation.txt").read_text()
