@@ -129,7 +129,8 @@ def test_bad_constructor_arguments(name):
         rili.make(name, partners=["nobody"])
     with pytest.raises(ValueError, match="switch_prob"):
         rili.make(name, switch_prob=1.5)
-    with pytest.raises(ValueError, match="render_mode"):
+    with pytest.raises(ValueError, match="render_mode"), warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # Gymnasium warns first; our ValueError is what matters
         rili.make(name, render_mode="human-eyes")
     with pytest.raises(ValueError, match="at least one"):
         rili.make(name, partners=[])
