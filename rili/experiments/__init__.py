@@ -1,0 +1,73 @@
+"""The paper's experiments, end to end: ``rili experiment changing-partners | new-partner | user-study``.
+
+- :mod:`~rili.experiments.changing_partners` — experiment 1 (five methods, Dynamics 1-3, the
+  upper-bound planner of :mod:`~rili.experiments.planner`);
+- :mod:`~rili.experiments.new_partner` — experiment 2 (RILI-Transfer, -Scratch, -Resume);
+- :mod:`~rili.experiments.user_study` — the user study with simulated participants;
+- :mod:`~rili.experiments.stats` — the ANOVAs and post-hoc tests;
+- :mod:`~rili.experiments.budgets` — ``smoke``, ``quick``, ``paper``;
+- :mod:`~rili.experiments.runs` — checkpointed trainings, Ray.
+
+Example::
+
+    from rili.experiments import run_experiment
+    run_experiment("changing-partners", budget="quick", jobs=2)
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import sys
+from typing import Any
+
+from rili.experiments.budgets import BUDGETS, get_budget
+
+EXPERIMENTS = ("changing-partners", "new-partner", "user-study")
+
+
+def run_experiment(name: str, budget: str = "quick", seeds: int | None = None, jobs: int = 1,
+                   ray_address: str | None = None, out: str | os.PathLike | None = None,
+                   runs: str | os.PathLike | None = None, command: str = "") -> dict[str, Any]:
+    """Run (or finish) experiment ``name`` at ``budget``; returns the paths written.
+
+    ``out`` defaults to ``results/<budget>/<name>``, ``runs`` (the trainings, shared by the
+    experiments) to ``<out>/../runs``. ``seeds`` defaults to the budget's.
+    """
+    from rili.experiments import changing_partners, new_partner, user_study
+    from rili.experiments.common import make_context
+
+    modules = {"changing-partners": changing_partners, "new-partner": new_partner, "user-study": user_study}
+    if name not in modules:
+        raise ValueError(f"unknown experiment {name!r}; accepted: {', '.join(EXPERIMENTS)}")
+    b = get_budget(budget)
+    n_seeds = b.seeds if seeds is None else int(seeds)
+    if n_seeds < 1:
+        raise ValueError(f"--seeds must be at least 1, got {n_seeds}")
+    ctx = make_context(name, budget, out, runs, jobs, ray_address)
+    return modules[name].run(b, n_seeds, ctx, command=command)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The arguments of ``rili experiment``."""
+    parser.add_argument("name", choices=EXPERIMENTS, help="which experiment")
+    parser.add_argument("--budget", default="quick", choices=list(BUDGETS),
+                        help="smoke (tests, < 3 min), quick (< 30 min on 2 cores), paper (the paper's scale)")
+    parser.add_argument("--seeds", type=int, help="training seeds per method (default: the budget's)")
+    parser.add_argument("--jobs", type=int, default=1, help="parallel trainings through Ray (1: in this process)")
+    parser.add_argument("--ray-address", help="a Ray cluster to run on (e.g. ray://host:10001 or auto)")
+    parser.add_argument("--out", help="the experiment's folder (default results/BUDGET/NAME)")
+    parser.add_argument("--runs", help="where trainings live, shared by the experiments (default OUT/../runs)")
+
+
+def cmd_experiment(args: argparse.Namespace) -> int:
+    """``rili experiment``: run it and print where the results are."""
+    command = "rili " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:] else ""
+    paths = run_experiment(args.name, budget=args.budget, seeds=args.seeds, jobs=args.jobs,
+                           ray_address=args.ray_address, out=args.out, runs=args.runs, command=command)
+    print(f"{args.name}: wrote {paths['csv']}, {paths['stats']} and the figure beside them")
+    return 0
+
+
+__all__ = ["EXPERIMENTS", "run_experiment", "add_arguments", "cmd_experiment"]

@@ -1,0 +1,233 @@
+"""Experiment 1, "Playing With Changing Partner Dynamics" (the paper's Figure of Simulations).
+
+Oracle, SAC, LILI, SILI and RILI train on Dynamics 1-3 of Circle, Driving and Robot, the
+partner switching with probability 0.01 after each interaction. Every trained agent is then
+evaluated against each dynamics alone: mean action, no switching, the same evaluation seed
+for every agent (so evaluation interaction i of every agent starts from the same partner
+state). The planner of :mod:`rili.experiments.planner`, which knows the true dynamics, gives
+the upper bound.
+
+Outputs in the experiment folder:
+
+- ``changing-partners.csv`` — one row per evaluation interaction:
+  ``env, method, dynamics, seed, interaction, cost``;
+- ``upper-bound.csv`` — the planner's interactions: ``env, dynamics, interaction, cost``;
+- ``changing-partners.png`` / ``.pdf`` — per environment, the cost per dynamics and their
+  average, one bar per method (SEM error bars), the upper bound as a line;
+- ``stats.md`` — the ANOVAs and post-hoc tests of :func:`analyse`.
+
+Statistics (see :func:`analyse`): the subjects of the one-way repeated-measures ANOVA across
+the five methods are *evaluation slots* (seed, interaction index): every method is measured
+in every slot, from the same partner state at its start. With several seeds the same ANOVA on
+per-seed means (subjects = seeds) is reported too; it is the stricter test, since
+interactions of one agent are not independent. The paper's degrees of freedom (F(4, 49995)
+for Circle) are those of a between-subjects ANOVA on interactions (N - k), which is reported
+for comparison.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from rili.experiments import stats
+from rili.experiments.budgets import Budget, PlannerSettings
+from rili.experiments.common import Context, apply, footer, pyplot, save_figure, write_csv
+from rili.experiments.runs import TrainSpec, run_tasks, train_and_evaluate
+from rili.io import atomic_write_json, atomic_write_text
+
+NAME = "changing-partners"
+ENVS = ("circle", "driving", "robot")
+METHODS = ("oracle", "sac", "lili", "sili", "rili")
+LABELS = {"oracle": "Oracle", "sac": "SAC", "lili": "LILI", "sili": "SILI", "rili": "RILI"}
+DYNAMICS = ("dynamics1", "dynamics2", "dynamics3")
+SWITCH_PROB = 0.01
+EVAL_SEED = 12345
+
+
+def train_specs(budget: Budget, seeds: int, envs: tuple[str, ...] = ENVS,
+                methods: tuple[str, ...] = METHODS) -> list[TrainSpec]:
+    """The trainings of experiment 1 (experiment 2 reuses its RILI ones)."""
+    return [TrainSpec(env=env, algorithm=method, seed=seed, interactions=budget.train_interactions[env],
+                      env_kwargs={"switch_prob": SWITCH_PROB}, config=dict(budget.agent),
+                      checkpoint_every=budget.checkpoint_every, eval_partners=DYNAMICS,
+                      eval_interactions=budget.eval_interactions[env], eval_seed=EVAL_SEED)
+            for env in envs for method in methods for seed in range(seeds)]
+
+
+def upper_bound_task(env: str, partner: str, settings: PlannerSettings, out_dir: str) -> list[float]:
+    """The planner's costs against ``partner``, cached in ``out_dir/upper-bound/<env>-<partner>.json``."""
+    from dataclasses import asdict
+
+    from rili.experiments.planner import plan_costs
+
+    path = Path(out_dir) / "upper-bound" / f"{env}-{partner}.json"
+    wanted = json.loads(json.dumps({"settings": asdict(settings), "seed": EVAL_SEED}))
+    if path.exists():
+        stored = json.loads(path.read_text())
+        if {k: stored.get(k) for k in wanted} == wanted:
+            return stored["costs"]
+    costs = plan_costs(env, partner, settings, env_kwargs={}, seed=EVAL_SEED)
+    atomic_write_json(path, {**wanted, "costs": costs})
+    return costs
+
+
+def run(budget: Budget, seeds: int, ctx: Context, command: str = "") -> dict[str, Any]:
+    """Train, evaluate, plan, then write the CSVs, the figure and stats.md into ``ctx.out``."""
+    specs = train_specs(budget, seeds)
+    # Longest first, so parallel workers finish together: Robot, then by interactions.
+    specs.sort(key=lambda s: (s.env != "robot", -s.interactions))
+    tasks: list[tuple] = [(train_and_evaluate, spec, str(ctx.runs)) for spec in specs]
+    tasks += [(upper_bound_task, env, partner, budget.planner[env], str(ctx.out)) for env in ENVS for partner in DYNAMICS]
+
+    def describe(task: tuple) -> str:
+        if task[0] is train_and_evaluate:
+            return f"train+evaluate {task[1].name}"
+        return f"upper bound {task[1]} {task[2]}"
+
+    results = run_tasks(apply, tasks, jobs=ctx.jobs, address=ctx.address, describe=describe)
+    rows, bound_rows = [], []
+    for task, result in zip(tasks, results):
+        if task[0] is train_and_evaluate:
+            for dynamics, costs in result["costs"].items():
+                rows += [{"env": result["env"], "method": result["algorithm"], "dynamics": dynamics,
+                          "seed": result["seed"], "interaction": i + 1, "cost": c} for i, c in enumerate(costs)]
+        else:
+            env, partner = task[1], task[2]
+            bound_rows += [{"env": env, "dynamics": partner, "interaction": i + 1, "cost": c}
+                           for i, c in enumerate(result)]
+    frame = pd.DataFrame(rows).sort_values(["env", "method", "dynamics", "seed", "interaction"])
+    bound = pd.DataFrame(bound_rows)
+    write_csv(frame, ctx.out / f"{NAME}.csv")
+    write_csv(bound, ctx.out / "upper-bound.csv")
+    plot(frame, bound, ctx.out / NAME)
+    report = analyse(frame, bound)
+    wall = {r["name"]: round(r["seconds"], 1) for r in results if isinstance(r, dict)}
+    text = (f"# Experiment 1: changing partners (budget `{budget.name}`, {seeds} seed(s))\n\n"
+            f"Training interactions: {budget.train_interactions}; agent overrides: `{budget.agent}`; "
+            f"evaluation interactions per dynamics: {budget.eval_interactions}.\n\n{report}"
+            + footer(ctx, command or f"rili experiment {NAME} --budget {budget.name} --seeds {seeds}"))
+    atomic_write_text(ctx.out / "stats.md", text)
+    return {"csv": ctx.out / f"{NAME}.csv", "stats": ctx.out / "stats.md", "task_seconds": wall}
+
+
+# ---------------------------------------------------------------- analysis
+def with_average(frame: pd.DataFrame) -> pd.DataFrame:
+    """``frame`` plus rows ``dynamics="average"``: each slot's (seed, interaction) mean over the dynamics."""
+    avg = (frame.groupby(["env", "method", "seed", "interaction"], as_index=False)["cost"].mean()
+           .assign(dynamics="average"))
+    return pd.concat([frame, avg[frame.columns]], ignore_index=True)
+
+
+def _methods_in(frame: pd.DataFrame) -> list[str]:
+    present = list(dict.fromkeys(frame["method"]))
+    return [m for m in METHODS if m in present] + [m for m in present if m not in METHODS]
+
+
+def analyse(frame: pd.DataFrame, bound: pd.DataFrame | None = None) -> str:
+    """The statistics of experiment 1 as markdown: a table of means and, per env and dynamics,
+    the repeated-measures ANOVA (subjects = (seed, interaction) slots), partial eta squared,
+    Holm-corrected paired t-tests, the ANOVA on seed means when there are >= 2 seeds, and the
+    paper's between-subjects ANOVA on interactions."""
+    data = with_average(frame)
+    data = data.assign(slot=data["seed"].astype(str) + ":" + data["interaction"].astype(str))
+    methods = _methods_in(data)
+    columns = list(DYNAMICS) + ["average"]
+    out = ["## Mean cost per interaction (SEM over evaluation slots)\n"]
+    header = "| env | method | " + " | ".join(columns) + " |"
+    out += [header, "|---|---|" + "---:|" * len(columns)]
+    for env in sorted(data["env"].unique(), key=lambda e: ENVS.index(e) if e in ENVS else 99):
+        sub = data[data["env"] == env]
+        for method in methods:
+            cells = []
+            for dyn in columns:
+                c = sub[(sub["method"] == method) & (sub["dynamics"] == dyn)]["cost"]
+                cells.append(f"{c.mean():.1f} ± {c.std(ddof=1) / math.sqrt(len(c)):.1f}" if len(c) > 1 else
+                             (f"{c.mean():.1f}" if len(c) else "—"))
+            out.append(f"| {env} | {LABELS.get(method, method)} | " + " | ".join(cells) + " |")
+        if bound is not None and len(bound) and env in set(bound["env"]):
+            b = bound[bound["env"] == env].groupby("dynamics")["cost"].mean()
+            cells = [f"{b[d]:.1f}" if d in b else "—" for d in DYNAMICS] + [f"{b.mean():.1f}"]
+            out.append(f"| {env} | *upper bound (planner)* | " + " | ".join(cells) + " |")
+    out.append("")
+
+    seeds = data["seed"].nunique()
+    for env in sorted(data["env"].unique(), key=lambda e: ENVS.index(e) if e in ENVS else 99):
+        out.append(f"## {env}\n")
+        anovas: dict[str, stats.AnovaResult] = {}
+        posthoc_text = []
+        for dyn in columns:
+            sub = data[(data["env"] == env) & (data["dynamics"] == dyn)]
+            if sub["method"].nunique() < 2:
+                continue
+            try:
+                anovas[f"{dyn}: RM, subjects = slots"] = stats.rm_anova(sub, "cost", "slot", "method")
+            except ValueError as exc:
+                out.append(f"- {dyn}: repeated-measures ANOVA not possible ({exc})")
+                continue
+            if seeds >= 2:
+                per_seed = sub.groupby(["seed", "method"], as_index=False)["cost"].mean()
+                anovas[f"{dyn}: RM, subjects = seeds"] = stats.rm_anova(per_seed, "cost", "seed", "method")
+            anovas[f"{dyn}: between, interactions (paper's df)"] = stats.oneway_anova(sub, "cost", "method")
+            comparisons = stats.pairwise_paired(sub, "cost", "slot", "method", order=methods)
+            posthoc_text.append(f"**{dyn}** — paired t-tests over slots, Holm-corrected:\n\n"
+                                + stats.posthoc_markdown([_relabel(c) for c in comparisons], unit="cost") + "\n")
+        out.append(stats.anova_markdown(anovas) + "\n")
+        out += posthoc_text
+    return "\n".join(out)
+
+
+def _relabel(c: stats.Comparison) -> stats.Comparison:
+    c.a, c.b = LABELS.get(c.a, c.a), LABELS.get(c.b, c.b)
+    return c
+
+
+def analyse_csv(path: str | Path, bound_path: str | Path | None = None) -> str:
+    """:func:`analyse` on a ``changing-partners.csv`` (and optionally its ``upper-bound.csv``)."""
+    frame = pd.read_csv(path)
+    bound = pd.read_csv(bound_path) if bound_path is not None and Path(bound_path).exists() else None
+    return analyse(frame, bound)
+
+
+# -------------------------------------------------------------------- figure
+def plot(frame: pd.DataFrame, bound: pd.DataFrame | None, stem: str | Path) -> list[Path]:
+    """Per environment: bars of mean cost per dynamics and their average, SEM error bars; the
+    planner's cost as a black line over each group."""
+    plt = pyplot()
+    data = with_average(frame)
+    envs = [e for e in ENVS if e in set(data["env"])]
+    methods = _methods_in(data)
+    columns = list(DYNAMICS) + ["average"]
+    fig, axes = plt.subplots(1, len(envs), figsize=(4.6 * len(envs), 3.8), dpi=120, squeeze=False)
+    width = 0.8 / len(methods)
+    for ax, env in zip(axes[0], envs):
+        sub = data[data["env"] == env]
+        for j, method in enumerate(methods):
+            means, sems = [], []
+            for dyn in columns:
+                c = sub[(sub["method"] == method) & (sub["dynamics"] == dyn)]["cost"].to_numpy()
+                means.append(c.mean() if len(c) else np.nan)
+                sems.append(c.std(ddof=1) / math.sqrt(len(c)) if len(c) > 1 else 0.0)
+            x = np.arange(len(columns)) - 0.4 + width * (j + 0.5)
+            ax.bar(x, means, width, yerr=sems, capsize=2, label=LABELS.get(method, method), color=f"C{j}")
+        if bound is not None and len(bound) and env in set(bound["env"]):
+            b = bound[bound["env"] == env].groupby("dynamics")["cost"].mean()
+            values = [b.get(d, np.nan) for d in DYNAMICS] + [b.mean()]
+            for i, v in enumerate(values):
+                ax.hlines(v, i - 0.42, i + 0.42, colors="black", linestyles="--", lw=1.4,
+                          label="upper bound (planner)" if i == 0 else None)
+        ax.set_xticks(range(len(columns)))
+        ax.set_xticklabels(["Dynamics 1", "Dynamics 2", "Dynamics 3", "Average"])
+        ax.set_title(env.capitalize())
+        ax.set_ylabel("cost per interaction")
+        ax.grid(axis="y", alpha=0.3)
+    axes[0][0].legend(frameon=False, fontsize=8)
+    fig.tight_layout()
+    paths = save_figure(fig, stem)
+    plt.close(fig)
+    return paths

@@ -1,0 +1,88 @@
+"""What the three experiments share: output folders, CSV and figure writing, wall-clock notes."""
+
+from __future__ import annotations
+
+import io
+import os
+import platform
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import pandas as pd
+
+from rili.io import atomic_write, atomic_write_text
+
+
+@dataclass
+class Context:
+    """Where and how an experiment runs (from the command line).
+
+    Attributes:
+        out: the experiment's folder (CSV, figure, stats.md).
+        runs: where trainings live, shared between experiments (default ``out/../runs``),
+            so experiment 2 and a rerun find the agents experiment 1 trained.
+        jobs, address: parallelism (see :func:`rili.experiments.runs.run_tasks`).
+    """
+
+    out: Path
+    runs: Path
+    jobs: int = 1
+    address: str | None = None
+    started: float = field(default_factory=time.perf_counter)
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.started
+
+
+def make_context(experiment: str, budget: str, out: str | os.PathLike | None = None,
+                 runs: str | os.PathLike | None = None, jobs: int = 1, address: str | None = None) -> Context:
+    """Resolve the folders: ``out`` defaults to ``results/<budget>/<experiment>``, ``runs`` to ``out/../runs``."""
+    out_path = Path(out) if out is not None else Path("results") / budget / experiment
+    runs_path = Path(runs) if runs is not None else out_path.parent / "runs"
+    out_path.mkdir(parents=True, exist_ok=True)
+    runs_path.mkdir(parents=True, exist_ok=True)
+    return Context(out_path, runs_path, int(jobs), address)
+
+
+def write_csv(frame: pd.DataFrame, path: str | os.PathLike) -> Path:
+    """Write ``frame`` to ``path`` atomically, without the index."""
+    text = io.StringIO()
+    frame.to_csv(text, index=False, lineterminator="\n")
+    return atomic_write_text(path, text.getvalue())
+
+
+def save_figure(fig: Any, stem: str | os.PathLike) -> list[Path]:
+    """Save a matplotlib figure as ``stem.png`` and ``stem.pdf``, each atomically."""
+    stem = Path(stem)
+    paths = []
+    for ext in ("png", "pdf"):
+        paths.append(atomic_write(stem.with_suffix(f".{ext}"), lambda f, ext=ext: fig.savefig(f, format=ext)))
+    return paths
+
+
+def pyplot() -> Any:
+    """matplotlib.pyplot on the Agg backend (no display needed)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def machine() -> str:
+    """A one-line description of this machine, for the record of wall times."""
+    return f"{platform.node() or 'unknown host'}, {os.cpu_count()} CPUs, {platform.platform(terse=True)}"
+
+
+def footer(ctx: Context, command: str) -> str:
+    """The end of a stats.md: how to regenerate it and how long it took."""
+    return (f"\n## Provenance\n\n- command: `{command}`\n- wall time of this invocation: {ctx.elapsed():.0f} s "
+            f"(work already on disk is skipped, so a rerun is faster)\n- machine: {machine()}\n")
+
+
+def apply(fn: Callable[..., Any], *args: Any) -> Any:
+    """``fn(*args)``: lets one task list mix kinds of task (Ray pickles ``fn`` by reference)."""
+    return fn(*args)

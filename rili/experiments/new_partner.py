@@ -1,0 +1,176 @@
+"""Experiment 2, "Playing With New Partner Dynamics": RILI-Transfer, -Scratch and -Resume.
+
+The RILI agents of experiment 1 (trained on Dynamics 1-3) meet each environment's ``new``
+partner for ``adapt_interactions`` interactions (the paper: 500), ``adapt_runs`` runs per
+method (the paper: 5), by :func:`rili.agents.transfer.adapt`. Run r starts from the RILI
+agent of seed ``r mod seeds`` and seeds its adaptation with r.
+
+Outputs in the experiment folder: ``new-partner.csv`` (``env, method, run, agent_seed,
+interaction, reward``), ``new-partner.png``/``.pdf`` (reward against interaction, mean and
+standard-deviation band over runs, one panel per environment) and ``stats.md``. Each
+adaptation run writes its own folder under ``adapt/`` (rewards, checkpoint) and is skipped
+by a rerun once finished.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from rili.experiments import stats
+from rili.experiments.budgets import Budget
+from rili.experiments.changing_partners import ENVS, train_specs
+from rili.experiments.common import Context, apply, footer, pyplot, save_figure, write_csv
+from rili.experiments.runs import run_tasks, train_and_evaluate
+from rili.io import atomic_write_json, atomic_write_text
+from rili.plots import running_mean
+
+NAME = "new-partner"
+METHODS = ("transfer", "scratch", "resume")
+LABELS = {"transfer": "RILI-Transfer", "scratch": "RILI-Scratch", "resume": "RILI-Resume"}
+PARTNER = "new"
+DONE_FILE = "done.json"
+
+
+def adapt_task(run_dir: str, method: str, interactions: int, seed: int, out_dir: str,
+               options: dict[str, Any]) -> list[float]:
+    """Adapt the agent in ``run_dir`` to the new partner; the rewards (cached in ``out_dir``)."""
+    from rili.agents import Agent
+    from rili.agents.transfer import adapt
+
+    out = Path(out_dir)
+    settings = json.loads(json.dumps({"run": str(run_dir), "method": method, "interactions": interactions,
+                                      "seed": seed, "options": options if method == "transfer" else {}}))
+    done = out / DONE_FILE
+    if done.exists():
+        stored = json.loads(done.read_text())
+        if stored.get("settings") == settings:
+            return stored["rewards"]
+    agent = Agent.load(Path(run_dir) / "checkpoint.pt")
+    result = adapt(agent, PARTNER, method, interactions=interactions, seed=seed, out=out, progress=False,
+                   **(options if method == "transfer" else {}))
+    rewards = [float(r) for r in result.rewards]
+    atomic_write_json(done, {"settings": settings, "rewards": rewards, "seconds": result.seconds})
+    return rewards
+
+
+def run(budget: Budget, seeds: int, ctx: Context, command: str = "") -> dict[str, Any]:
+    """Make sure experiment 1's RILI agents exist (training any that are missing), adapt, report."""
+    specs = train_specs(budget, seeds, methods=("rili",))
+    trained = run_tasks(apply, [(train_and_evaluate, spec, str(ctx.runs)) for spec in specs], jobs=ctx.jobs,
+                        address=ctx.address, describe=lambda t: f"RILI agent {t[1].name}")
+    run_dirs = {(r["env"], r["seed"]): r["run_dir"] for r in trained}
+    jobs = []  # (env, method, run, task)
+    for env in ENVS:
+        for method in METHODS:
+            for r in range(budget.adapt_runs):
+                out = ctx.out / "adapt" / f"{env}-{method}-r{r}"
+                jobs.append((env, method, r, (adapt_task, run_dirs[(env, r % seeds)], method,
+                                              budget.adapt_interactions, r, str(out), dict(budget.transfer))))
+    # Scratch and Resume train (slow), Transfer only adapts its encoder: the slow ones first.
+    jobs.sort(key=lambda j: (j[1] == "transfer", j[0] != "robot"))
+    results = run_tasks(apply, [j[3] for j in jobs], jobs=ctx.jobs, address=ctx.address,
+                        describe=lambda t: f"adapt {Path(t[5]).name}")
+    rows = []
+    for (env, method, r, _task), rewards in zip(jobs, results):
+        rows += [{"env": env, "method": method, "run": r, "agent_seed": r % seeds,
+                  "interaction": i + 1, "reward": reward} for i, reward in enumerate(rewards)]
+    frame = pd.DataFrame(rows).sort_values(["env", "method", "run", "interaction"])
+    write_csv(frame, ctx.out / f"{NAME}.csv")
+    plot(frame, ctx.out / NAME)
+    text = (f"# Experiment 2: new partner (budget `{budget.name}`, {budget.adapt_runs} runs per method, "
+            f"{budget.adapt_interactions} interactions)\n\nThe RILI agents of experiment 1 "
+            f"({seeds} seed(s), {budget.train_interactions} training interactions) meet each environment's "
+            f"`new` partner. RILI-Transfer options: `{budget.transfer}`.\n\n{analyse(frame)}"
+            + footer(ctx, command or f"rili experiment {NAME} --budget {budget.name} --seeds {seeds}"))
+    atomic_write_text(ctx.out / "stats.md", text)
+    return {"csv": ctx.out / f"{NAME}.csv", "stats": ctx.out / "stats.md"}
+
+
+def _windows(n: int) -> tuple[int, int]:
+    """Lengths of the early and late windows summarised: a fifth of the run each (at least 1)."""
+    w = max(1, n // 5)
+    return w, w
+
+
+def analyse(frame: pd.DataFrame) -> str:
+    """Markdown: per env and method the mean reward early and late (mean ± std over runs), and a
+    one-way ANOVA across methods on each run's late mean (runs are independent), with Welch
+    t-tests of RILI-Transfer against each other method (Holm)."""
+    from scipy import stats as sps
+
+    out = []
+    n = int(frame["interaction"].max())
+    early, late = _windows(n)
+    out.append(f"## Reward per interaction, first {early} and last {late} interactions (mean ± std over runs)\n")
+    out.append("| env | method | runs | first | last | all |")
+    out.append("|---|---|---:|---:|---:|---:|")
+    anovas, tests = {}, []
+    for env in [e for e in ENVS if e in set(frame["env"])]:
+        sub = frame[frame["env"] == env]
+        late_means = {}
+        for method in [m for m in METHODS if m in set(sub["method"])]:
+            runs = sub[sub["method"] == method].pivot(index="run", columns="interaction", values="reward").to_numpy()
+            first, last, whole = runs[:, :early].mean(1), runs[:, -late:].mean(1), runs.mean(1)
+            late_means[method] = last
+            fmt = lambda v: f"{v.mean():.1f} ± {v.std(ddof=1) if len(v) > 1 else 0.0:.1f}"  # noqa: E731
+            out.append(f"| {env} | {LABELS[method]} | {len(runs)} | {fmt(first)} | {fmt(last)} | {fmt(whole)} |")
+        if len(late_means) >= 2 and min(len(v) for v in late_means.values()) >= 2:
+            per_run = pd.DataFrame([{"method": m, "reward": v} for m, vals in late_means.items() for v in vals])
+            anovas[f"{env}: last {late}, subjects = runs"] = stats.oneway_anova(per_run, "reward", "method")
+            if "transfer" in late_means:
+                pvals, rows = [], []
+                for other in [m for m in late_means if m != "transfer"]:
+                    t, p = sps.ttest_ind(late_means["transfer"], late_means[other], equal_var=False)
+                    rows.append((env, other, float(t), float(p)))
+                    pvals.append(float(p) if np.isfinite(p) else 1.0)
+                for row, adj in zip(rows, stats.holm(pvals)):
+                    tests.append((*row, adj))
+    out.append("")
+    if anovas:
+        out.append("## One-way ANOVA across methods on each run's late mean\n")
+        out.append(stats.anova_markdown(anovas) + "\n")
+    if tests:
+        out.append("## RILI-Transfer against each other method (Welch t-test on late means, Holm per env)\n")
+        out.append("| env | vs | t | p | p (Holm) |")
+        out.append("|---|---|---:|---:|---:|")
+        for env, other, t, p, adj in tests:
+            out.append(f"| {env} | {LABELS[other]} | {t:.2f} | {stats.format_p(p)} | {stats.format_p(adj)} |")
+        out.append("")
+    return "\n".join(out)
+
+
+def plot(frame: pd.DataFrame, stem: str | Path, window: int | None = None) -> list[Path]:
+    """Reward against interaction: mean over runs (running mean over ``window``) and a ±1 std band."""
+    plt = pyplot()
+    envs = [e for e in ENVS if e in set(frame["env"])]
+    n = int(frame["interaction"].max())
+    window = window or max(1, n // 25)
+    fig, axes = plt.subplots(1, len(envs), figsize=(4.6 * len(envs), 3.6), dpi=120, squeeze=False)
+    for ax, env in zip(axes[0], envs):
+        sub = frame[frame["env"] == env]
+        for j, method in enumerate([m for m in METHODS if m in set(sub["method"])]):
+            runs = sub[sub["method"] == method].pivot(index="run", columns="interaction", values="reward")
+            smooth = np.array([running_mean(r, window) for r in runs.to_numpy(dtype=float)])
+            mean, std = smooth.mean(0), smooth.std(0)
+            x = runs.columns.to_numpy()
+            ax.plot(x, mean, color=f"C{j}", lw=1.6, label=LABELS[method])
+            ax.fill_between(x, mean - std, mean + std, color=f"C{j}", alpha=0.2, lw=0)
+        ax.set_title(f"{env.capitalize()}, new partner")
+        ax.set_xlabel("interaction with the new partner")
+        ax.set_ylabel(f"reward (running mean over {window})")
+        ax.grid(alpha=0.3)
+    axes[0][0].legend(frameon=False, fontsize=8)
+    fig.tight_layout()
+    paths = save_figure(fig, stem)
+    plt.close(fig)
+    return paths
+
+
+def analyse_csv(path: str | Path) -> str:
+    """:func:`analyse` on a ``new-partner.csv``."""
+    return analyse(pd.read_csv(path))

@@ -1,0 +1,346 @@
+"""The paper's user study, in simulation: a robot passes blocks, simulated people build towers.
+
+The robot is trained (SILI and RILI) on Tower's four default simulated dynamics — bottom-up,
+top-down, middle-out-a and middle-out-b — with partner switching (probability 0.01). Then
+18 simulated participants (``study_per_group`` in each of three groups) each meet it for 35
+interactions in both conditions:
+
+- ``transfer`` — RILI-Transfer (:class:`rili.agents.transfer.Transfer`) from the RILI agent;
+- ``sili`` — the SILI agent keeps learning as it trained (acting by sampling its policy and
+  updating after each interaction, its training buffer kept), as the app's ``sili``
+  condition does.
+
+Groups (the paper's instructions): ``top-down`` and ``middle-out`` (trained dynamics; we
+use ``middle-out-a``, the two closest blocks in the middle, lower middle first) and
+``ends-in`` (never seen in training). The participants are noisy: blocks closer together
+than Tower's ``closeness`` (a tenth of the table) are taken in random order, and participant
+k slips from their rule with a probability of their own, drawn uniformly in [0, ``max_slip``]
+(default 0.05): on a slip they build that one tower by a random other fill order.
+
+Outputs: ``user-study.csv`` in the columns the app exports (:data:`STUDY_COLUMNS`, equal to
+``rili.app.store.EXPORT_COLUMNS``; ``mode`` is ``simulated``), ``user-study.png``/``.pdf``
+(reward per interaction per group, SEM error bars) and ``stats.md`` (:func:`analyse`), which
+reads the same columns from an app export.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import pandas as pd
+
+from rili.envs.tower import BLOCK_NAMES, DEFAULT_TARGET, FILL_ORDERS, TowerEnv
+from rili.experiments import stats
+from rili.experiments.budgets import Budget
+from rili.experiments.common import Context, apply, footer, pyplot, save_figure, write_csv
+from rili.experiments.runs import TrainSpec, run_tasks, train_and_evaluate
+from rili.io import atomic_write_json, atomic_write_text
+
+NAME = "user-study"
+GROUPS: dict[str, tuple[int, ...]] = {
+    "top-down": FILL_ORDERS["top-down"],
+    "middle-out": FILL_ORDERS["middle-out-a"],
+    "ends-in": FILL_ORDERS["ends-in"],
+}
+CONDITIONS = ("sili", "transfer")
+LABELS = {"sili": "SILI", "transfer": "RILI-Transfer", "rili": "RILI"}
+BASE_ALGORITHM = {"sili": "sili", "transfer": "rili"}
+TRAINED_PARTNERS = ("bottom-up", "top-down", "middle-out-a", "middle-out-b")
+MAX_SLIP = 0.05
+SWITCH_PROB = 0.01
+LAST = 5  # the paper compares the last five interactions
+
+STUDY_COLUMNS: tuple[str, ...] = (
+    "participant", "condition", "dynamics", "mode", "session", "interaction", "reward", "tower", "target",
+    "distance_yellow", "distance_red", "distance_green", "distance_purple", "explored", "shown_at",
+    "submitted_at", "build_seconds",
+)
+"""The CSV columns, those of the app's export (``rili app export``); ``dynamics`` is the group."""
+
+REQUIRED_COLUMNS = ("participant", "condition", "interaction", "reward")
+"""What :func:`analyse` needs, besides the group (``dynamics`` as the app writes it, or ``group``)."""
+
+
+@dataclass(frozen=True)
+class SimulatedParticipant:
+    """A simulated person: builds by ``fill_order``, except with probability ``slip`` per tower,
+    when they build that tower by a random other fill order. Picklable (a partner rule)."""
+
+    fill_order: tuple[int, ...]
+    slip: float = 0.0
+
+    def __call__(self, order: Any, interaction: Any, rng: np.random.Generator) -> tuple[int, ...]:
+        if order is None or self.slip <= 0 or rng.random() >= self.slip:
+            return tuple(self.fill_order)
+        while True:
+            other = tuple(int(i) for i in rng.permutation(len(self.fill_order)))
+            if other != tuple(self.fill_order):
+                return other
+
+
+def participants(per_group: int, max_slip: float = MAX_SLIP) -> list[dict[str, Any]]:
+    """``per_group`` participants in each group: ``id`` (P01, ...), ``group``, ``slip``, ``seed``."""
+    out = []
+    for g, group in enumerate(GROUPS):
+        for j in range(per_group):
+            k = g * per_group + j + 1
+            slip = float(np.random.default_rng(k).uniform(0.0, max_slip))
+            out.append({"id": f"P{k:02d}", "group": group, "slip": round(slip, 4), "seed": 1000 + k})
+    return out
+
+
+class StudyTowerEnv(TowerEnv):
+    """Tower that keeps a log of every tower built: ``(distances, tower, reward)``."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.log: list[tuple[list[float], tuple[int, ...], float]] = []
+
+    def _advance(self, action: np.ndarray) -> tuple[np.ndarray, float]:
+        obs, reward = super()._advance(action)
+        self.log.append(([float(a) for a in action], tuple(self._tower), float(reward)))
+        return obs, reward
+
+
+def session_task(condition: str, run_dir: str, person: dict[str, Any], interactions: int,
+                 transfer_options: dict[str, Any], out_dir: str) -> list[dict[str, Any]]:
+    """One participant's session in one condition; CSV rows (cached in ``out_dir/sessions``)."""
+    from rili.agents import Agent
+    from rili.agents.transfer import Transfer
+
+    path = Path(out_dir) / "sessions" / f"{person['id']}-{condition}.json"
+    settings = json.loads(json.dumps({"condition": condition, "run": run_dir, "person": person,
+                                      "interactions": interactions, "options": transfer_options}))
+    if path.exists():
+        stored = json.loads(path.read_text())
+        if stored.get("settings") == settings:
+            return stored["rows"]
+    rule = SimulatedParticipant(GROUPS[person["group"]], person["slip"])
+    env = StudyTowerEnv(partners={person["id"]: rule}, switch_prob=0.0)
+    agent = Agent.load(Path(run_dir) / "checkpoint.pt")
+    seed = int(person["seed"])
+    explored: list[bool | None] = []
+    if condition == "transfer":
+        transfer = Transfer(agent, env, seed=seed, **transfer_options)
+        for _ in range(interactions):
+            explored.append(transfer.interact()["explored"])
+    elif condition == "sili":
+        env.reset(seed=seed)  # the participant's stream; learn() continues it
+        agent.env = env
+        agent.buffer.start_stream()  # a new person: no history yet
+        agent.rng = np.random.default_rng(seed)
+        agent.torch_rng.manual_seed(seed)
+        agent.learn(interactions, progress=False)
+        explored = [None] * interactions
+    else:
+        raise ValueError(f"unknown condition {condition!r}; accepted: {', '.join(CONDITIONS)}")
+    names = lambda blocks: " ".join(BLOCK_NAMES[b] for b in blocks)  # noqa: E731
+    rows = []
+    for i, ((distances, tower, reward), was_explored) in enumerate(zip(env.log, explored), 1):
+        rows.append({"participant": person["id"], "condition": condition, "dynamics": person["group"],
+                     "mode": "simulated", "session": f"{person['id']}-{condition}", "interaction": i,
+                     "reward": reward, "tower": names(tower), "target": names(DEFAULT_TARGET),
+                     **{f"distance_{n}": round(d, 6) for n, d in zip(BLOCK_NAMES, distances)},
+                     "explored": "" if was_explored is None else int(was_explored),
+                     "shown_at": "", "submitted_at": "", "build_seconds": ""})
+    atomic_write_json(path, {"settings": settings, "rows": rows})
+    return rows
+
+
+def train_specs(budget: Budget, seeds: int) -> list[TrainSpec]:
+    """The robot's trainings: SILI and RILI on the four default Tower dynamics."""
+    return [TrainSpec(env="tower", algorithm=algorithm, seed=seed, interactions=budget.train_interactions["tower"],
+                      env_kwargs={"switch_prob": SWITCH_PROB}, config=dict(budget.agent),
+                      checkpoint_every=budget.checkpoint_every, eval_partners=(*TRAINED_PARTNERS, "ends-in"),
+                      eval_interactions=100)
+            for algorithm in ("sili", "rili") for seed in range(seeds)]
+
+
+def run(budget: Budget, seeds: int, ctx: Context, command: str = "", max_slip: float = MAX_SLIP) -> dict[str, Any]:
+    """Train the robot, run every participant in both conditions, write CSV, figure, stats.md."""
+    specs = train_specs(budget, seeds)
+    trained = run_tasks(apply, [(train_and_evaluate, s, str(ctx.runs)) for s in specs], jobs=ctx.jobs,
+                        address=ctx.address, describe=lambda t: f"train+evaluate {t[1].name}")
+    run_dirs = {(r["algorithm"], r["seed"]): r["run_dir"] for r in trained}
+    people = participants(budget.study_per_group, max_slip)
+    tasks = [(session_task, condition, run_dirs[(BASE_ALGORITHM[condition], k % seeds)], person,
+              budget.study_interactions, dict(budget.transfer), str(ctx.out))
+             for k, person in enumerate(people) for condition in CONDITIONS]
+    results = run_tasks(apply, tasks, jobs=ctx.jobs, address=ctx.address,
+                        describe=lambda t: f"session {t[3]['id']} {t[1]}")
+    frame = pd.DataFrame([row for rows in results for row in rows], columns=list(STUDY_COLUMNS))
+    write_csv(frame, ctx.out / f"{NAME}.csv")
+    plot(frame, ctx.out / NAME)
+    training = _training_table(trained)
+    text = (f"# User study in simulation (budget `{budget.name}`)\n\n"
+            f"{len(people)} simulated participants ({budget.study_per_group} per group), "
+            f"{budget.study_interactions} interactions in each condition; rule-slip probabilities uniform in "
+            f"[0, {max_slip}], closeness noise {TowerEnv(partners=['top-down']).closeness}. The robot trained "
+            f"{budget.train_interactions['tower']} interactions on {', '.join(TRAINED_PARTNERS)} "
+            f"({seeds} seed(s); participant k uses seed k mod {seeds}).\n\n"
+            f"## The trained agents against each dynamics (cost per interaction, mean action, 100 interactions)\n\n"
+            f"{training}\n\n{analyse(frame)}"
+            + footer(ctx, command or f"rili experiment {NAME} --budget {budget.name} --seeds {seeds}"))
+    atomic_write_text(ctx.out / "stats.md", text)
+    return {"csv": ctx.out / f"{NAME}.csv", "stats": ctx.out / "stats.md"}
+
+
+def _training_table(trained: Sequence[dict[str, Any]]) -> str:
+    partners = list(trained[0]["costs"])
+    lines = ["| agent | " + " | ".join(partners) + " |", "|---|" + "---:|" * len(partners)]
+    for r in trained:
+        lines.append(f"| {r['name']} | " + " | ".join(f"{np.mean(r['costs'][p]):.0f}" for p in partners) + " |")
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------ analysis
+def load(path: str | Path) -> pd.DataFrame:
+    """A study CSV (simulated, or ``rili app export``) with the columns :func:`analyse` needs."""
+    return normalise(pd.read_csv(path))
+
+
+def normalise(frame: pd.DataFrame) -> pd.DataFrame:
+    """Check the required columns; name the group column ``group`` (the app writes ``dynamics``)."""
+    missing = [c for c in REQUIRED_COLUMNS if c not in frame.columns]
+    if "group" not in frame.columns and "dynamics" not in frame.columns:
+        missing.append("dynamics (or group)")
+    if missing:
+        raise ValueError(f"the study CSV lacks column(s) {', '.join(missing)}; it needs "
+                         f"{', '.join(REQUIRED_COLUMNS)} and dynamics (or group)")
+    frame = frame.copy()
+    if "group" not in frame.columns:
+        frame["group"] = frame["dynamics"]
+    frame["group"] = frame["group"].fillna("").astype(str).replace("", "unspecified")
+    frame["participant"] = frame["participant"].astype(str)
+    frame["condition"] = frame["condition"].astype(str)
+    if "mode" in frame.columns:  # play sessions of the app are not part of a study
+        frame = frame[frame["mode"].astype(str) != "play"]
+    return frame
+
+
+def last_interactions(frame: pd.DataFrame, last: int = LAST) -> pd.DataFrame:
+    """The last ``last`` interactions of every (participant, condition) session."""
+    end = frame.groupby(["participant", "condition"])["interaction"].transform("max")
+    return frame[frame["interaction"] > end - last]
+
+
+def analyse(frame: pd.DataFrame, last: int = LAST) -> str:
+    """The study's statistics as markdown, on the last ``last`` interactions of every session.
+
+    - mean reward per group and condition;
+    - if every participant met every condition: a mixed ANOVA on participant means (group
+      between, condition within) and paired t-tests between conditions per group (Holm);
+      otherwise (a between-subjects study, as the paper's): a two-way between-subjects ANOVA
+      (condition x group) on participant means;
+    - the paper's test: a one-way ANOVA across conditions on the last-five observations
+      (its F(1, 88) has the degrees of freedom of this test).
+    """
+    frame = normalise(frame)
+    tail = last_interactions(frame, last)
+    means = tail.groupby(["participant", "group", "condition"], as_index=False)["reward"].mean()
+    conditions = [c for c in ("sili", "rili", "transfer") if c in set(means["condition"])]
+    conditions += sorted(set(means["condition"]) - set(conditions))
+    groups = [g for g in GROUPS if g in set(means["group"])] + sorted(set(means["group"]) - set(GROUPS))
+    label = lambda c: LABELS.get(c, c)  # noqa: E731
+    out = [f"## Reward over the last {last} interactions (mean ± SEM over participants)\n"]
+    out.append("| group | " + " | ".join(label(c) for c in conditions) + " |")
+    out.append("|---|" + "---:|" * len(conditions))
+    for group in groups + ["all"]:
+        cells = []
+        for c in conditions:
+            v = means[(means["condition"] == c) & ((means["group"] == group) | (group == "all"))]["reward"]
+            cells.append(f"{v.mean():.1f} ± {v.std(ddof=1) / math.sqrt(len(v)):.1f} (n={len(v)})" if len(v) > 1
+                         else (f"{v.mean():.1f} (n={len(v)})" if len(v) else "—"))
+        out.append(f"| {group} | " + " | ".join(cells) + " |")
+    out.append("")
+    anovas: dict[str, stats.AnovaResult] = {}
+    per_person = means.groupby("participant")["condition"].nunique()
+    within = len(conditions) >= 2 and bool((per_person == len(conditions)).all())
+    if within and len(groups) >= 2:
+        anovas[f"mixed, participant means of the last {last}"] = stats.mixed_anova(
+            means, "reward", "participant", "condition", "group")
+    elif within and len(conditions) >= 2:
+        anovas[f"repeated measures, participant means of the last {last}"] = stats.rm_anova(
+            means, "reward", "participant", "condition")
+    elif len(conditions) >= 2:
+        anovas[f"two-way between subjects, participant means of the last {last}"] = _between_two_way(means)
+    if len(conditions) >= 2:
+        anovas[f"one-way on the last-{last} observations (the paper's df)"] = stats.oneway_anova(
+            tail, "reward", "condition")
+    if anovas:
+        out.append("## ANOVA\n")
+        out.append(stats.anova_markdown(anovas) + "\n")
+    if within and len(conditions) == 2:
+        out.append(f"## {label(conditions[1])} against {label(conditions[0])} per group "
+                   "(paired t-test on participant means, Holm across groups)\n")
+        rows = []
+        for group in groups:
+            sub = means[means["group"] == group]
+            if sub["participant"].nunique() >= 2:
+                rows.append((group, stats.pairwise_paired(sub, "reward", "participant", "condition",
+                                                          order=conditions)[0]))
+        for (group, c), adj in zip(rows, stats.holm([c.p for _, c in rows])):
+            c.p_holm = adj
+        out.append("| group | " + " | ".join(f"mean {label(c)}" for c in conditions) + " | t | df | p | p (Holm) |")
+        out.append("|---|---:|---:|---:|---:|---:|---:|")
+        for group, c in rows:
+            out.append(f"| {group} | {c.mean_a:.1f} | {c.mean_b:.1f} | {c.t:.2f} | {c.df} | {stats.format_p(c.p)} | "
+                       f"{stats.format_p(c.p_holm)} |")
+        out.append("")
+    return "\n".join(out)
+
+
+def _between_two_way(means: pd.DataFrame) -> stats.AnovaResult:
+    """Two-way between-subjects ANOVA (type II) of participant means: condition x group."""
+    import statsmodels.api as sm
+    from statsmodels.formula.api import ols
+
+    groups = means["group"].nunique()
+    formula = "reward ~ C(condition) * C(group)" if groups >= 2 else "reward ~ C(condition)"
+    table = sm.stats.anova_lm(ols(formula, data=means).fit(), typ=2)
+    ss_error, df_error = float(table.loc["Residual", "sum_sq"]), float(table.loc["Residual", "df"])
+    effects = []
+    for term in table.index.drop("Residual"):
+        name = term.replace("C(", "").replace(")", "")
+        effects.append(stats._f_test(name, float(table.loc[term, "sum_sq"]), float(table.loc[term, "df"]),
+                                     ss_error, df_error))
+    return stats.AnovaResult("two-way between subjects (type II)", effects, len(means),
+                             sorted(means["condition"].unique()), engine="statsmodels anova_lm")
+
+
+def analyse_csv(path: str | Path, last: int = LAST) -> str:
+    """:func:`analyse` on a study CSV (simulated or exported by the app)."""
+    return analyse(load(path), last)
+
+
+# -------------------------------------------------------------------- figure
+def plot(frame: pd.DataFrame, stem: str | Path) -> list[Path]:
+    """Reward per interaction, one panel per group, a line per condition; SEM error bars over participants."""
+    plt = pyplot()
+    frame = normalise(frame)
+    groups = [g for g in GROUPS if g in set(frame["group"])] + sorted(set(frame["group"]) - set(GROUPS))
+    conditions = [c for c in ("sili", "rili", "transfer") if c in set(frame["condition"])]
+    fig, axes = plt.subplots(1, len(groups), figsize=(4.4 * len(groups), 3.4), dpi=120, squeeze=False, sharey=True)
+    for ax, group in zip(axes[0], groups):
+        sub = frame[frame["group"] == group]
+        for j, condition in enumerate(conditions):
+            per = sub[sub["condition"] == condition].groupby("interaction")["reward"]
+            mean, sem = per.mean(), per.sem().fillna(0.0)
+            ax.errorbar(mean.index, mean.to_numpy(), yerr=sem.to_numpy(), color=f"C{j + 3}", lw=1.4, capsize=2,
+                        elinewidth=0.8, label=LABELS.get(condition, condition))
+        trained = "trained dynamics" if group in ("top-down", "middle-out") else "new dynamics"
+        ax.set_title(f"{group} ({trained})")
+        ax.set_xlabel("interaction")
+        ax.set_ylim(-820, 20)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("reward (0 = the robot's tower)")
+    axes[0][0].legend(frameon=False, fontsize=8, loc="lower right")
+    fig.tight_layout()
+    paths = save_figure(fig, stem)
+    plt.close(fig)
+    return paths
