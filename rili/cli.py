@@ -163,6 +163,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=cmd_evaluate)
 
+    from rili import experiments
+    p = sub.add_parser("experiment", help="reproduce one of the paper's experiments (figure, CSV, stats.md)")
+    experiments.add_arguments(p)
+    p.set_defaults(func=experiments.cmd_experiment)
+
     p = sub.add_parser("render", help="save a GIF of a few interactions")
     p.add_argument("env", help=f"one of {', '.join(ENVIRONMENTS)}")
     p.add_argument("--partner", help="the partner (default: drawn from the env's pool)")
