@@ -15,6 +15,7 @@ by a rerun once finished.
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -125,7 +126,9 @@ def analyse(frame: pd.DataFrame) -> str:
             if "transfer" in late_means:
                 pvals, rows = [], []
                 for other in [m for m in late_means if m != "transfer"]:
-                    t, p = sps.ttest_ind(late_means["transfer"], late_means[other], equal_var=False)
+                    with warnings.catch_warnings():  # identical runs: scipy warns, nan is the answer
+                        warnings.simplefilter("ignore", RuntimeWarning)
+                        t, p = sps.ttest_ind(late_means["transfer"], late_means[other], equal_var=False)
                     rows.append((env, other, float(t), float(p)))
                     pvals.append(float(p) if np.isfinite(p) else 1.0)
                 for row, adj in zip(rows, stats.holm(pvals)):

@@ -70,6 +70,8 @@ class CEMPlanner:
         self._steps_of = np.minimum(np.arange(self.horizon) * self.segments // self.horizon, self.segments - 1)
         levels = [np.linspace(lo, hi, settings.grid) for lo, hi in zip(act_low, act_high)]
         self._grid = np.array(np.meshgrid(*levels, indexing="ij")).reshape(self._act, -1).T  # (grid^act, act)
+        self._act_low, self._act_high = act_low, act_high
+        self._offsets_grid = self._grid - (act_low + act_high) / 2  # the grid centred on 0
         self._values: dict[tuple, float] = {}
         self._warm: np.ndarray | None = None
         self.simulated = 0
@@ -111,8 +113,9 @@ class CEMPlanner:
         """The interaction maximising its reward + ``value(next, levels - 1)`` from ``state``.
 
         Coordinate ascent over time steps on a grid of actions (each step in turn, and each
-        block of ``blocks`` steps from it, tries every grid action, the rest of the plan held),
-        then CEM around the result to refine it.
+        block of ``blocks`` steps from it, tries every grid action, the rest of the plan held;
+        each later sweep on a grid half as wide around the current actions), then CEM around
+        the result to refine it.
         """
         s = self.settings
 
@@ -124,13 +127,19 @@ class CEMPlanner:
         # a greedy pass. (Starting from the last plan instead gets stuck when the partner moved.)
         x = (self.low + self.high) / 2
         best_score = score(x)
-        for _ in range(s.sweeps):
+        for sweep in range(s.sweeps):
+            # The first sweep tries the whole grid; later ones a grid around the current action,
+            # half as wide each time (so the plan is not stuck at the grid's resolution).
+            scale = 0.5 ** sweep
             improved = False
             for piece in range(self.segments):
+                here = x[piece * self._act:(piece + 1) * self._act]
+                actions = self._grid if sweep == 0 else np.clip(here + scale * self._offsets_grid,
+                                                                 self._act_low, self._act_high)
                 step_best, step_score = None, best_score + 1e-9  # the best move at this step
                 for length in s.blocks:  # hold the action for a block of pieces: a lane change
                     stop = min(piece + length, self.segments)  # needs several steps
-                    for action in self._grid:
+                    for action in actions:
                         y = x.reshape(self.segments, self._act).copy()
                         y[piece:stop] = action
                         y = y.reshape(-1)
@@ -141,7 +150,7 @@ class CEMPlanner:
                             step_best, step_score = y, value
                 if step_best is not None:
                     x, best_score, improved = step_best, step_score, True
-            if not improved:
+            if not improved and sweep > 0:
                 break
         if self._warm is not None:  # the previous decision's plan, as a candidate
             warm_score = score(self._warm)

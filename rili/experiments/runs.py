@@ -143,11 +143,18 @@ def train_and_evaluate(spec: TrainSpec, runs_dir: str) -> dict[str, Any]:
 
 
 def check_run_dir(spec: TrainSpec, run_dir: Path) -> None:
-    """Raise ValueError if ``run_dir`` holds a training other than ``spec``'s."""
+    """Raise ValueError if ``run_dir`` holds a training other than ``spec``'s.
+
+    The same training asked for more interactions is the same training, continued: ``run.json``
+    is updated and the checkpoint trains on. Fewer than it already has is an error.
+    """
     have = json.loads((run_dir / RUN_FILE).read_text())
     wanted = _plain(spec.training_part())
-    if have != wanted:
-        diff = sorted(k for k in set(have) | set(wanted) if have.get(k) != wanted.get(k))
+    diff = sorted(k for k in set(have) | set(wanted) if have.get(k) != wanted.get(k))
+    if diff == ["interactions"] and have["interactions"] < wanted["interactions"]:
+        atomic_write_json(run_dir / RUN_FILE, wanted)
+        return
+    if diff:
         raise ValueError(f"{run_dir} holds another training (differs in {', '.join(diff)}); "
                          "use another --out (or delete it) to train this one")
 
@@ -188,8 +195,8 @@ def run_tasks(fn: Callable[..., Any], tasks: Sequence[tuple], jobs: int = 1, add
             ray.init(num_cpus=jobs, include_dashboard=False, log_to_driver=False,
                      runtime_env={"env_vars": env_vars}, logging_level="ERROR")
     try:
-        remote = ray.remote(num_cpus=1, max_retries=0)(_threaded(fn))
-        refs = [remote.remote(*task) for task in tasks]
+        remote = ray.remote(num_cpus=1, max_retries=0)(_in_worker)
+        refs = [remote.remote(fn, *task) for task in tasks]
         index = {ref: i for i, ref in enumerate(refs)}
         pending, results, errors = list(refs), [None] * len(refs), []
         done_count = 0
@@ -213,15 +220,9 @@ def run_tasks(fn: Callable[..., Any], tasks: Sequence[tuple], jobs: int = 1, add
             ray.shutdown()
 
 
-class _threaded:
-    """Wraps ``fn`` so that a Ray worker uses one torch thread (picklable, unlike a closure)."""
+def _in_worker(fn: Callable[..., Any], *args: Any) -> Any:
+    """``fn(*args)`` in a Ray worker, with one torch thread."""
+    import torch
 
-    def __init__(self, fn: Callable[..., Any]) -> None:
-        self.fn = fn
-        self.__name__ = getattr(fn, "__name__", "task")
-
-    def __call__(self, *args: Any) -> Any:
-        import torch
-
-        torch.set_num_threads(1)
-        return self.fn(*args)
+    torch.set_num_threads(1)
+    return fn(*args)

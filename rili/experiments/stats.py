@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import warnings
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -218,8 +219,10 @@ def pairwise_paired(data: pd.DataFrame, dv: str, subject: str, within: str,
         x, y = wide[a].to_numpy(dtype=float), wide[b].to_numpy(dtype=float)
         d = x - y
         sd = d.std(ddof=1)
-        if sd > 0:
-            t, p = stats.ttest_rel(x, y)
+        if sd > 1e-12 * max(1.0, float(np.abs(d).max())):
+            with warnings.catch_warnings():  # nearly identical samples: scipy warns, the answer stands
+                warnings.simplefilter("ignore", RuntimeWarning)
+                t, p = stats.ttest_rel(x, y)
         else:
             t, p = (0.0, 1.0) if d.mean() == 0 else (math.copysign(math.inf, d.mean()), 0.0)
         rows.append(Comparison(str(a), str(b), float(x.mean()), float(y.mean()), float(t), len(d) - 1, float(p),

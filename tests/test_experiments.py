@@ -1,0 +1,296 @@
+"""The experiments: statistics against worked examples, the planner, and each experiment end to end."""
+
+from __future__ import annotations
+
+import math
+import os
+import pickle
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats as sps
+
+from rili.experiments import run_experiment, stats
+from rili.experiments.budgets import BUDGETS, PlannerSettings
+
+
+# ------------------------------------------------------------------ statistics
+def _long(table: dict[str, list[float]], subject: str = "s", within: str = "c") -> pd.DataFrame:
+    return pd.DataFrame([{subject: i, within: level, "y": v} for level, values in table.items()
+                         for i, v in enumerate(values)])
+
+
+def test_rm_anova_matches_a_hand_computed_example():
+    # Subjects (1,2,3), (2,4,6), (3,3,6) in conditions a, b, c. By hand: grand mean 10/3;
+    # SS_cond = 3 * ((2-10/3)^2 + (3-10/3)^2 + (5-10/3)^2) = 14; SS_subj = 8; SS_total = 24;
+    # SS_error = 2 on (2)(2) = 4 df; F = (14/2) / (2/4) = 14; partial eta^2 = 14/16.
+    data = _long({"a": [1, 2, 3], "b": [2, 4, 3], "c": [3, 6, 6]})
+    result = stats.rm_anova(data, "y", "s", "c")
+    e = result.effect("c")
+    assert (e.df1, e.df2) == (2, 4)
+    assert e.F == pytest.approx(14.0)
+    assert e.partial_eta_sq == pytest.approx(0.875)
+    assert e.p == pytest.approx(sps.f.sf(14.0, 2, 4))
+    assert "AnovaRM" in result.engine  # statsmodels agreed
+
+
+def test_rm_anova_with_two_levels_is_the_paired_t_test_squared():
+    rng = np.random.default_rng(0)
+    x = rng.normal(0, 1, 12)
+    y = x + rng.normal(0.5, 1, 12)
+    e = stats.rm_anova(_long({"x": list(x), "y": list(y)}), "y", "s", "c").effect("c")
+    t, p = sps.ttest_rel(x, y)
+    assert e.F == pytest.approx(t**2)
+    assert e.p == pytest.approx(p)
+
+
+def test_rm_anova_rejects_unbalanced_data():
+    data = _long({"a": [1, 2, 3], "b": [2, 4, 3]}).iloc[:-1]
+    with pytest.raises(ValueError, match="unbalanced"):
+        stats.rm_anova(data, "y", "s", "c")
+
+
+def test_oneway_anova_matches_scipy():
+    groups = {"a": [1.0, 2.0, 4.0, 3.0], "b": [5.0, 6.0, 5.5], "c": [2.0, 2.5, 3.0, 3.5, 2.2]}
+    data = pd.DataFrame([{"g": g, "y": v} for g, vs in groups.items() for v in vs])
+    e = stats.oneway_anova(data, "y", "g").effect("g")
+    F, p = sps.f_oneway(*groups.values())
+    assert e.F == pytest.approx(F)
+    assert e.p == pytest.approx(p)
+    assert (e.df1, e.df2) == (2, 9)
+
+
+def test_mixed_anova_with_two_within_levels_reduces_to_one_way_anovas():
+    # With two within levels: the between effect is the one-way ANOVA of subject means, the
+    # interaction the one-way ANOVA of the difference scores, and the within effect is
+    # N * mean(d)^2 / 2 over the pooled within-group variance of d / 2.
+    rng = np.random.default_rng(1)
+    rows, diffs, means, group_of = [], {}, {}, {}
+    for g, (shift, gain) in enumerate([(0, 1), (2, 0), (1, 3)]):
+        for j in range(5):
+            sid = f"{g}-{j}"
+            a = shift + rng.normal()
+            b = a + gain + rng.normal()
+            rows += [{"s": sid, "grp": g, "c": "a", "y": a}, {"s": sid, "grp": g, "c": "b", "y": b}]
+            diffs[sid], means[sid], group_of[sid] = b - a, (a + b) / 2, g
+    data = pd.DataFrame(rows)
+    result = stats.mixed_anova(data, "y", "s", "c", "grp")
+    by_group = lambda values: [[values[s] for s in values if group_of[s] == g] for g in range(3)]  # noqa: E731
+    F_between, _ = sps.f_oneway(*by_group(means))
+    F_inter, _ = sps.f_oneway(*by_group(diffs))
+    assert result.effect("grp").F == pytest.approx(F_between)
+    assert result.effect("grp:c").F == pytest.approx(F_inter)
+    d = np.array(list(diffs.values()))
+    pooled = sum(((np.array(v) - np.mean(v)) ** 2).sum() for v in by_group(diffs)) / (15 - 3)
+    assert result.effect("c").F == pytest.approx(len(d) * d.mean() ** 2 / pooled)
+    assert (result.effect("c").df1, result.effect("c").df2) == (1, 12)
+
+
+def test_holm_matches_statsmodels():
+    from statsmodels.stats.multitest import multipletests
+
+    p = [0.01, 0.04, 0.03, 0.2, 0.001]
+    assert stats.holm(p) == pytest.approx(list(multipletests(p, method="holm")[1]))
+
+
+def test_pairwise_paired_t_tests():
+    data = _long({"a": [1, 2, 3, 4], "b": [2, 4, 3, 6], "c": [3, 6, 6, 7]})
+    comparisons = stats.pairwise_paired(data, "y", "s", "c")
+    assert [(c.a, c.b) for c in comparisons] == [("a", "b"), ("a", "c"), ("b", "c")]
+    t, p = sps.ttest_rel([1, 2, 3, 4], [2, 4, 3, 6])
+    assert comparisons[0].t == pytest.approx(t) and comparisons[0].p == pytest.approx(p)
+    assert [c.p_holm for c in comparisons] == pytest.approx(stats.holm([c.p for c in comparisons]))
+    assert "| a | b |" in stats.posthoc_markdown(comparisons)
+
+
+# --------------------------------------------------------------------- planner
+def test_planner_chases_a_partner_as_well_as_a_hand_made_policy():
+    """On Circle's Dynamics 3 (no influence possible) the best policy is a chase at full speed."""
+    import rili.envs
+    from rili.experiments.planner import plan_costs
+
+    env = rili.envs.make("circle", partners=["dynamics3"], switch_prob=0.0)
+    env.reset(seed=12345)
+    greedy = []
+    for i in range(3):
+        if i:
+            env.reset()
+        target, position, cost = env.strategy_vector(env.strategy), np.array(env.start), 0.0
+        for _ in range(env.horizon):
+            action = np.clip(target - position, -env.max_move, env.max_move)
+            position = position + action
+            cost -= env.step(action)[1]
+        greedy.append(cost)
+    settings = PlannerSettings(grid=5, sweeps=2, blocks=(1,), iterations=0, lookahead=1, interactions=3)
+    planned = plan_costs("circle", "dynamics3", settings, seed=12345)
+    assert np.mean(planned) <= 1.1 * np.mean(greedy) + 5
+
+
+def test_planner_influences_circle_dynamics2():
+    """Dynamics 2 stays put when the ego ends outside the circle: the planner learns nothing but
+    still beats the greedy chase by keeping the partner where it is."""
+    from rili.experiments.planner import plan_costs
+
+    settings = PlannerSettings(grid=5, sweeps=2, blocks=(1,), iterations=0, lookahead=2, interactions=4)
+    costs = plan_costs("circle", "dynamics2", settings, seed=12345)
+    assert np.mean(costs[1:]) < 200  # the greedy chase costs about 230 on this stream
+
+
+# ------------------------------------------------------------------ user study
+def test_simulated_participant_keeps_its_rule_and_sometimes_slips():
+    from rili.envs.tower import FILL_ORDERS
+    from rili.experiments.user_study import SimulatedParticipant, participants
+
+    steady = SimulatedParticipant(FILL_ORDERS["top-down"], 0.0)
+    rng = np.random.default_rng(0)
+    assert steady(None, None, rng) == FILL_ORDERS["top-down"]
+    assert all(steady(FILL_ORDERS["top-down"], None, rng) == FILL_ORDERS["top-down"] for _ in range(50))
+    slippy = SimulatedParticipant(FILL_ORDERS["ends-in"], 0.5)
+    orders = [slippy(FILL_ORDERS["ends-in"], None, rng) for _ in range(200)]
+    slips = sum(o != FILL_ORDERS["ends-in"] for o in orders)
+    assert 60 < slips < 140 and all(sorted(o) == [0, 1, 2, 3] for o in orders)
+    assert pickle.loads(pickle.dumps(slippy)) == slippy
+    people = participants(6)
+    assert len(people) == 18 and [p["group"] for p in people[::6]] == ["top-down", "middle-out", "ends-in"]
+    assert all(0 <= p["slip"] <= 0.05 for p in people)
+
+
+def test_study_columns_are_the_apps_export_columns():
+    from rili.experiments.user_study import STUDY_COLUMNS
+
+    store = pytest.importorskip("rili.app.store")
+    assert STUDY_COLUMNS == store.EXPORT_COLUMNS
+
+
+def _app_like_export(between: bool) -> pd.DataFrame:
+    """A made-up app export: 2 groups x 3 people, 8 towers each; transfer improves, sili does not."""
+    rng = np.random.default_rng(3)
+    rows = []
+    for g, group in enumerate(["top-down", "ends-in"]):
+        for j in range(3):
+            person = f"P{g}{j}"
+            conditions = [("transfer", "sili")[j % 2]] if between else ["transfer", "sili"]
+            for condition in conditions:
+                for i in range(1, 9):
+                    good = condition == "transfer" and i > 3
+                    reward = -200.0 * rng.integers(0, 2 if good else 5)
+                    rows.append({"participant": person, "condition": condition, "dynamics": group,
+                                 "mode": "study", "interaction": i, "reward": reward, "tower": "yellow red green purple"})
+    return pd.DataFrame(rows)
+
+
+def test_study_analysis_reads_the_apps_columns(tmp_path):
+    from rili.experiments.user_study import analyse_csv
+
+    path = tmp_path / "export.csv"
+    _app_like_export(between=False).to_csv(path, index=False)
+    text = analyse_csv(path)
+    assert "mixed, participant means of the last 5" in text and "group:condition" in text
+    assert "RILI-Transfer against SILI per group" in text
+    path2 = tmp_path / "between.csv"
+    _app_like_export(between=True).to_csv(path2, index=False)
+    assert "two-way between subjects" in analyse_csv(path2)
+
+
+def test_study_analysis_names_missing_columns():
+    from rili.experiments.user_study import analyse
+
+    with pytest.raises(ValueError, match="reward"):
+        analyse(pd.DataFrame({"participant": ["a"], "condition": ["sili"], "dynamics": ["x"], "interaction": [1]}))
+
+
+# --------------------------------------------------------------- checkpointing
+def test_a_run_directory_refuses_another_training(tmp_path):
+    from rili.experiments.runs import TrainSpec, train_and_evaluate
+
+    smoke = BUDGETS["smoke"]
+    spec = TrainSpec("circle", "sac", 0, 8, {"switch_prob": 0.01}, dict(smoke.agent), 4, ("dynamics1",), 2)
+    first = train_and_evaluate(spec, str(tmp_path))
+    assert len(first["costs"]["dynamics1"]) == 2
+    again = train_and_evaluate(spec, str(tmp_path))
+    assert again["skipped"] and again["costs"] == first["costs"]
+    other = TrainSpec("circle", "sac", 0, 8, {"switch_prob": 0.01}, {**smoke.agent, "hidden": 8}, 4, ("dynamics1",), 2)
+    with pytest.raises(ValueError, match="another training"):
+        train_and_evaluate(other, str(tmp_path))
+
+
+# ------------------------------------------------------------------ end to end
+@pytest.fixture(scope="module")
+def smoke_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("experiments")
+
+
+@pytest.mark.slow
+def test_changing_partners_end_to_end(smoke_dir):
+    from rili.experiments.changing_partners import DYNAMICS, METHODS, analyse_csv
+
+    out = smoke_dir / "changing-partners"
+    paths = run_experiment("changing-partners", budget="smoke", out=out)
+    for name in ("changing-partners.csv", "changing-partners.png", "changing-partners.pdf", "stats.md",
+                 "upper-bound.csv"):
+        assert (out / name).stat().st_size > 0, name
+    frame = pd.read_csv(paths["csv"])
+    smoke = BUDGETS["smoke"]
+    counts = frame.groupby(["env", "method", "dynamics", "seed"]).size()
+    assert len(counts) == 3 * len(METHODS) * len(DYNAMICS) * smoke.seeds
+    for (env, *_), n in counts.items():
+        assert n == smoke.eval_interactions[env]
+    text = analyse_csv(out / "changing-partners.csv", out / "upper-bound.csv")
+    assert "average: RM, subjects = slots" in text and "upper bound" in text
+    assert "partial eta^2" in (out / "stats.md").read_text()
+
+    # A rerun trains nothing again: the checkpoints stay as they were.
+    checkpoint = smoke_dir / "runs" / "circle-rili-s0" / "checkpoint.pt"
+    before = checkpoint.stat().st_mtime_ns
+    run_experiment("changing-partners", budget="smoke", out=out)
+    assert checkpoint.stat().st_mtime_ns == before
+
+
+@pytest.mark.slow
+def test_new_partner_end_to_end(smoke_dir):
+    from rili.experiments.new_partner import METHODS, analyse_csv
+
+    out = smoke_dir / "new-partner"
+    paths = run_experiment("new-partner", budget="smoke", out=out)
+    for name in ("new-partner.csv", "new-partner.png", "new-partner.pdf", "stats.md"):
+        assert (out / name).stat().st_size > 0, name
+    frame = pd.read_csv(paths["csv"])
+    smoke = BUDGETS["smoke"]
+    counts = frame.groupby(["env", "method", "run"]).size()
+    assert len(counts) == 3 * len(METHODS) * smoke.adapt_runs
+    assert (counts == smoke.adapt_interactions).all()
+    assert "One-way ANOVA across methods" in analyse_csv(paths["csv"])
+
+
+@pytest.mark.slow
+def test_user_study_end_to_end(smoke_dir):
+    from rili.experiments.user_study import STUDY_COLUMNS, analyse_csv
+
+    out = smoke_dir / "user-study"
+    paths = run_experiment("user-study", budget="smoke", out=out)
+    for name in ("user-study.csv", "user-study.png", "user-study.pdf", "stats.md"):
+        assert (out / name).stat().st_size > 0, name
+    frame = pd.read_csv(paths["csv"])
+    assert tuple(frame.columns) == STUDY_COLUMNS
+    smoke = BUDGETS["smoke"]
+    counts = frame.groupby(["participant", "condition"]).size()
+    assert len(counts) == 3 * smoke.study_per_group * 2 and (counts == smoke.study_interactions).all()
+    assert set(frame["dynamics"]) == {"top-down", "middle-out", "ends-in"}
+    assert set(frame["reward"]) <= {0.0, -200.0, -400.0, -600.0, -800.0}
+    assert "mixed, participant means of the last 5" in analyse_csv(paths["csv"])
+
+
+@pytest.mark.slow
+def test_ray_with_two_local_workers_gives_the_in_process_results(tmp_path):
+    pytest.importorskip("ray")
+    from rili.experiments.common import apply
+    from rili.experiments.runs import TrainSpec, run_tasks, train_and_evaluate
+
+    smoke = BUDGETS["smoke"]
+    specs = [TrainSpec("circle", algorithm, 0, 10, {"switch_prob": 0.01}, dict(smoke.agent), 5, ("dynamics1",), 3)
+             for algorithm in ("sac", "rili")]
+    local = run_tasks(apply, [(train_and_evaluate, s, str(tmp_path / "local")) for s in specs], jobs=1)
+    remote = run_tasks(apply, [(train_and_evaluate, s, str(tmp_path / "ray")) for s in specs], jobs=2)
+    assert [r["costs"] for r in remote] == [r["costs"] for r in local]
+    assert all((tmp_path / "ray" / s.name / "checkpoint.pt").exists() for s in specs)
