@@ -56,6 +56,8 @@ class Budget:
         transfer: options of RILI-Transfer (``bank_size``, ``epsilon``, ``explore_interactions``).
         study_per_group: simulated participants per group (the paper: 6).
         study_interactions: interactions per participant and condition (the paper: 35).
+        study_transfer: RILI-Transfer's options in the user study (default: those of
+            :mod:`rili.agents.transfer`, which the app uses with real people too).
     """
 
     name: str
@@ -70,6 +72,7 @@ class Budget:
     transfer: dict[str, Any] = field(default_factory=dict)
     study_per_group: int = 6
     study_interactions: int = 35
+    study_transfer: dict[str, Any] = field(default_factory=dict)
 
 
 def _planners(circle: int, driving: int, robot: int) -> dict[str, PlannerSettings]:
@@ -104,6 +107,7 @@ BUDGETS: dict[str, Budget] = {
         transfer={"bank_size": 5, "explore_interactions": 4},
         study_per_group=2,
         study_interactions=6,
+        study_transfer={"bank_size": 5, "explore_interactions": 4},
     ),
     "quick": Budget(
         name="quick",

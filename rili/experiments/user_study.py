@@ -169,7 +169,7 @@ def run(budget: Budget, seeds: int, ctx: Context, command: str = "", max_slip: f
     run_dirs = {(r["algorithm"], r["seed"]): r["run_dir"] for r in trained}
     people = participants(budget.study_per_group, max_slip)
     tasks = [(session_task, condition, run_dirs[(BASE_ALGORITHM[condition], k % seeds)], person,
-              budget.study_interactions, dict(budget.transfer), str(ctx.out))
+              budget.study_interactions, dict(budget.study_transfer), str(ctx.out))
              for k, person in enumerate(people) for condition in CONDITIONS]
     results = run_tasks(apply, tasks, jobs=ctx.jobs, address=ctx.address,
                         describe=lambda t: f"session {t[3]['id']} {t[1]}")
@@ -180,7 +180,8 @@ def run(budget: Budget, seeds: int, ctx: Context, command: str = "", max_slip: f
     text = (f"# User study in simulation (budget `{budget.name}`)\n\n"
             f"{len(people)} simulated participants ({budget.study_per_group} per group), "
             f"{budget.study_interactions} interactions in each condition; rule-slip probabilities uniform in "
-            f"[0, {max_slip}], closeness noise {TowerEnv(partners=['top-down']).closeness}. The robot trained "
+            f"[0, {max_slip}], closeness noise {TowerEnv(partners=['top-down']).closeness}; RILI-Transfer options "
+            f"`{budget.study_transfer or 'the defaults of rili.agents.transfer'}`. The robot trained "
             f"{budget.train_interactions['tower']} interactions on {', '.join(TRAINED_PARTNERS)} "
             f"({seeds} seed(s); participant k uses seed k mod {seeds}).\n\n"
             f"## The trained agents against each dynamics (cost per interaction, mean action, 100 interactions)\n\n"
