@@ -93,13 +93,15 @@ class Agent:
         self.critic_target.requires_grad_(False)
         self.log_alpha = torch.tensor(math.log(cfg.alpha), device=dev, requires_grad=True)
         self.target_entropy = -float(self.act_dim)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr)
-        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.lr)
+        # fused: one kernel updates all of an optimiser's tensors (the same Adam, not one loop per tensor).
+        adam = dict(fused=True)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr, **adam)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr, **adam)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.lr, **adam)
 
         if cfg.latent == "learned":
             self.latent_opt = torch.optim.Adam([*self.encoder.parameters(), *self.decoder.parameters()],
-                                               lr=cfg.latent_lr)
+                                               lr=cfg.latent_lr, **adam)
 
         h = self.horizon
         self._time = (torch.arange(h, device=dev, dtype=torch.float32) / h).view(1, h, 1)
@@ -283,25 +285,27 @@ class Agent:
         alpha = self.log_alpha.exp().detach()
         with torch.no_grad():
             a_next, logp_next = self.actor.sample(x_next, self.torch_rng)
-            q1_next, q2_next = self.critic_target(x_next, a_next)
-            target = rewards.reshape(-1) + cfg.gamma * (torch.min(q1_next, q2_next) - alpha * logp_next)
-        q1, q2 = self.critic(x, a)
-        critic_loss = F.mse_loss(q1, target) + F.mse_loss(q2, target)
+            q_next = self.critic_target(x_next, a_next).amin(0)  # the twin critics' minimum
+            target = rewards.reshape(-1) + cfg.gamma * (q_next - alpha * logp_next)
+        q = self.critic(x, a)  # (2, B * H): both critics in one batched pass
+        critic_loss = (q - target).square().mean(-1).sum()  # MSE of Q1 plus MSE of Q2
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
         self.critic_opt.step()
 
         a_new, logp = self.actor.sample(x, self.torch_rng)
-        q1_new, q2_new = self.critic(x, a_new)
-        actor_loss = (alpha * logp - torch.min(q1_new, q2_new)).mean()
-        self.actor_opt.zero_grad(set_to_none=True)
-        actor_loss.backward(inputs=list(self.actor.parameters()))  # the critic's weights need no gradient here
-        self.actor_opt.step()
-
+        actor_loss = (alpha * logp - self.critic(x, a_new).amin(0)).mean()
+        # The critic's weights need no gradient here; the temperature's loss shares the backward
+        # pass (its gradient reaches only log_alpha, the actor's only the actor).
+        loss, inputs = actor_loss, list(self.actor.parameters())
         if cfg.autotune_alpha:
-            alpha_loss = -(self.log_alpha * (logp.detach() + self.target_entropy)).mean()
-            self.alpha_opt.zero_grad(set_to_none=True)
-            alpha_loss.backward()
+            loss = loss - (self.log_alpha * (logp.detach() + self.target_entropy)).mean()
+            inputs.append(self.log_alpha)
+        self.actor_opt.zero_grad(set_to_none=True)
+        self.alpha_opt.zero_grad(set_to_none=True)
+        loss.backward(inputs=inputs)
+        self.actor_opt.step()
+        if cfg.autotune_alpha:
             self.alpha_opt.step()
 
         with torch.no_grad():

@@ -66,6 +66,9 @@ class Actor(nn.Module):
         high = torch.as_tensor(high, dtype=torch.float32)
         self.register_buffer("scale", (high - low) / 2)
         self.register_buffer("center", (high + low) / 2)
+        # The constant part of log_prob: sum over dims of log(2 pi)/2 + 2 log 2 + log scale.
+        self._log_prob_offset = float(len(low) * (0.5 * math.log(2 * math.pi) + 2 * math.log(2.0))
+                                      + torch.log(self.scale).sum())
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         mean, log_std = self.trunk(x).chunk(2, dim=-1)
@@ -74,16 +77,13 @@ class Actor(nn.Module):
     def sample(self, x: torch.Tensor, generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """A reparameterised action and its log-probability (B,)."""
         mean, log_std = self(x)
-        std = log_std.exp()
         noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
-        u = mean + std * noise
-        a = torch.tanh(u)
-        # log N(u; mean, std) - log |d tanh(u)/du| - log |scale|, summed over action dims.
-        log_prob = (
-            -0.5 * ((u - mean) / std).pow(2) - log_std - 0.5 * math.log(2 * math.pi)
-            - 2.0 * (math.log(2.0) - u - nn.functional.softplus(-2.0 * u))
-        ).sum(-1) - torch.log(self.scale).sum()
-        return a * self.scale + self.center, log_prob
+        u = torch.addcmul(mean, log_std.exp(), noise)  # mean + std * noise
+        # log N(u; mean, std) - log |d tanh(u)/du| - log |scale|, summed over action dims, with
+        # (u - mean) / std = noise and log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2u)):
+        # per dim -noise^2/2 - log_std - log(2 pi)/2 - 2 log 2 + 2 (u + softplus(-2u)).
+        log_prob = (2.0 * (u + nn.functional.softplus(-2.0 * u)) - 0.5 * noise.square() - log_std).sum(-1)
+        return torch.addcmul(self.center, torch.tanh(u), self.scale), log_prob - self._log_prob_offset
 
     def mean_action(self, x: torch.Tensor) -> torch.Tensor:
         mean, _ = self(x)
@@ -91,13 +91,31 @@ class Actor(nn.Module):
 
 
 class TwinCritic(nn.Module):
-    """Two Q-networks Q(s, z, a) trained together; the target takes their minimum."""
+    """Two Q-networks Q(s, z, a) trained together; the target takes their minimum.
+
+    The two are one ensemble: each layer holds both members' weights, shaped (2, in, out), and
+    runs as one batched matmul (``baddbmm``) instead of two. Member e is exactly the MLP
+    ``x -> relu(x W0[e] + b0[e]) -> relu(. W1[e] + b1[e]) -> . W2[e] + b2[e]``, initialised as two
+    ``nn.Linear`` MLPs q1 and q2 would be (the same random draws in the same order).
+    """
+
+    members = 2
 
     def __init__(self, in_dim: int, act_dim: int, hidden: int) -> None:
         super().__init__()
-        self.q1 = mlp(in_dim + act_dim, hidden, 1)
-        self.q2 = mlp(in_dim + act_dim, hidden, 1)
+        nets = [[m for m in mlp(in_dim + act_dim, hidden, 1) if isinstance(m, nn.Linear)] for _ in range(self.members)]
+        self.weights = nn.ParameterList(
+            nn.Parameter(torch.stack([net[i].weight.detach().t() for net in nets]).contiguous()) for i in range(3))
+        self.biases = nn.ParameterList(
+            nn.Parameter(torch.stack([net[i].bias.detach() for net in nets]).unsqueeze(1)) for i in range(3))
 
-    def forward(self, x: torch.Tensor, a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        """Q of both members for a batch (B, in) of inputs and (B, act) of actions: (2, B).
+
+        (Unpacks as ``q1, q2 = critic(x, a)``.)"""
         xa = torch.cat([x, a], dim=-1)
-        return self.q1(xa).squeeze(-1), self.q2(xa).squeeze(-1)
+        h = xa.unsqueeze(0).expand(self.members, *xa.shape)
+        (w0, w1, w2), (b0, b1, b2) = self.weights, self.biases
+        h = torch.baddbmm(b0, h, w0).relu_()
+        h = torch.baddbmm(b1, h, w1).relu_()
+        return torch.baddbmm(b2, h, w2).squeeze(-1)

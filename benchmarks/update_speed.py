@@ -1,0 +1,298 @@
+"""How fast rili trains, against the machine's own limit.
+
+Run on its own::
+
+    python benchmarks/update_speed.py [--json out.json] [--quick] [--threads 2]
+
+It prints one table:
+
+- **update**: ms per gradient update of RILI, SAC and LILI at the paper's sizes (batch of 50
+  windows of k + 1 interactions of H = 10 steps, latent 10, GRU encoder, decoder 2 x 64, SAC
+  2 x 256) on Circle;
+- **floor**: the compute floor of that update, measured in the same run: its FLOPs (counted by
+  ``torch.utils.flop_counter.FlopCounterMode`` over one real update) divided by the throughput of
+  a dense 500 x 256 x 256 matmul measured here; and a second, stricter floor: the time of the
+  update's own matmuls, replayed alone at their real shapes and layouts;
+- **loop**: interactions per second of the whole training loop (``Agent.learn``: environment
+  steps, buffer, encoder inference, updates) on Circle, Driving, Robot and Tower, and its ratio
+  to the time of its updates alone;
+- **memory**: peak RSS of a process holding an agent with a buffer of 30 000 interactions
+  (filled with synthetic ones), and the part of it the agent and buffer add.
+
+Timings on a shared 2-core machine are noisy: every figure is a median over repeats, and every
+ratio is taken between measurements interleaved in the same repeat, so a burst of load from
+another process hits both sides of it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import os
+import platform
+import resource
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils._python_dispatch import TorchDispatchMode
+from torch.utils.flop_counter import FlopCounterMode
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from rili.agents import Agent  # noqa: E402
+
+MATMUL_OPS = {torch.ops.aten.mm.default, torch.ops.aten.addmm.default, torch.ops.aten.bmm.default,
+              torch.ops.aten.baddbmm.default}
+LOOP_ENVS = {"circle": "rili.envs.circle", "driving": "rili.envs.driving", "robot": "rili.envs.robot",
+             "tower": "rili.envs.tower"}
+MEMORY_INTERACTIONS = 30_000
+
+
+# ------------------------------------------------------------------ helpers
+def median(values):
+    return float(statistics.median(values))
+
+
+def make_agent(algorithm: str, env: str = "circle", **overrides) -> Agent:
+    """An agent at the paper's defaults whose buffer can be sampled, its first updates done."""
+    agent = Agent(env, algorithm, seed=0, **overrides)
+    agent.learn(agent.config.warmup + 2, progress=False)
+    return agent
+
+
+def time_updates(agent: Agent, n: int) -> float:
+    """Seconds per update over ``n`` consecutive updates."""
+    start = time.perf_counter()
+    for _ in range(n):
+        agent._update()
+    return (time.perf_counter() - start) / n
+
+
+def dense_matmul_seconds(n: int = 50, m: int = 500, k: int = 256, p: int = 256) -> float:
+    """Seconds per dense (m x k) @ (k x p) float32 matmul: the best of 3 timed runs of ``n``."""
+    a, b, out = torch.randn(m, k), torch.randn(k, p), torch.empty(m, p)
+    for _ in range(5):
+        torch.mm(a, b, out=out)
+    best = float("inf")
+    for _ in range(3):
+        start = time.perf_counter()
+        for _ in range(n):
+            torch.mm(a, b, out=out)
+        best = min(best, (time.perf_counter() - start) / n)
+    return best
+
+
+def update_flops(agent: Agent) -> int:
+    with FlopCounterMode(display=False) as counter:
+        agent._update()
+    return int(counter.get_total_flops())
+
+
+class _RecordMatmuls(TorchDispatchMode):
+    """Records every matmul the update runs (forward and backward): op, shapes, strides."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.calls: list = []
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        kwargs = kwargs or {}
+        if func in MATMUL_OPS:
+            spec = [("T", tuple(a.shape), tuple(a.stride())) if isinstance(a, torch.Tensor) else ("V", a) for a in args]
+            self.calls.append((func, spec, dict(kwargs)))
+        return func(*args, **kwargs)
+
+
+def record_matmuls(agent: Agent) -> list:
+    recorder = _RecordMatmuls()
+    with recorder:
+        agent._update()
+    replay = []
+    for func, spec, kwargs in recorder.calls:
+        args = [_strided_randn(s[1], s[2]) if s[0] == "T" else s[1] for s in spec]
+        replay.append((func, args, kwargs))
+    return replay
+
+
+def _strided_randn(shape, stride) -> torch.Tensor:
+    """A random tensor with exactly this layout (transposed views, expanded dims included)."""
+    storage = 1 + sum((n - 1) * st for n, st in zip(shape, stride)) if all(shape) else 0
+    return torch.randn(max(storage, 1)).as_strided(shape, stride)
+
+
+def replay_seconds(replay: list, n: int = 5) -> float:
+    """Seconds to run the recorded matmuls alone, back to back (best of ``n``)."""
+    best = float("inf")
+    for _ in range(n):
+        start = time.perf_counter()
+        for func, args, kwargs in replay:
+            func(*args, **kwargs)
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+# ------------------------------------------------------------------ parts
+def bench_updates(repeats: int, per_repeat: int) -> dict:
+    agents = {name: make_agent(name) for name in ("rili", "sac", "lili")}
+    for agent in agents.values():  # warm caches and the allocator
+        time_updates(agent, 10)
+    flops = {name: update_flops(agent) for name, agent in agents.items()}
+    replays = {name: record_matmuls(agent) for name, agent in agents.items()}
+    mm_flops = 2 * 500 * 256 * 256
+    samples: dict[str, list] = {name: [] for name in agents}
+    floor_samples: dict[str, list] = {name: [] for name in agents}
+    replay_samples: dict[str, list] = {name: [] for name in agents}
+    throughput = []
+    for _ in range(repeats):
+        for name, agent in agents.items():  # each ratio: an update and its floors, measured side by side
+            mm = dense_matmul_seconds()
+            t_update = time_updates(agent, per_repeat)
+            t_replay = replay_seconds(replays[name])
+            throughput.append(mm_flops / mm)
+            samples[name].append(t_update)
+            floor_samples[name].append(flops[name] / (mm_flops / mm))
+            replay_samples[name].append(t_replay)
+    out = {"matmul_gflops": median(throughput) / 1e9, "algorithms": {}}
+    for name in agents:
+        ratios = [t / f for t, f in zip(samples[name], floor_samples[name])]
+        replay_ratios = [t / f for t, f in zip(samples[name], replay_samples[name])]
+        out["algorithms"][name] = {
+            "update_ms": median(samples[name]) * 1e3,
+            "update_ms_min": min(samples[name]) * 1e3,
+            "gflop_per_update": flops[name] / 1e9,
+            "floor_ms": median(floor_samples[name]) * 1e3,
+            "ratio_to_floor": median(ratios),
+            "matmul_replay_ms": median(replay_samples[name]) * 1e3,
+            "ratio_to_matmul_replay": median(replay_ratios),
+            "matmuls_per_update": len(replays[name]),
+        }
+    return out
+
+
+def bench_loop(repeats: int, interactions: int) -> dict:
+    out = {}
+    for env, module in LOOP_ENVS.items():
+        try:
+            importlib.import_module(module)
+            agent = make_agent("rili", env)
+        except ImportError as exc:  # an environment whose module (or its simulator) is missing
+            out[env] = {"skipped": str(exc)}
+            continue
+        per_interaction = agent.config.updates_per_step * agent.horizon
+        loop, updates, ratios = [], [], []
+        agent.learn(1, progress=False)
+        for _ in range(repeats):
+            start = time.perf_counter()
+            agent.learn(interactions, progress=False)
+            t_loop = (time.perf_counter() - start) / interactions
+            t_updates = time_updates(agent, int(interactions * per_interaction)) * per_interaction
+            loop.append(t_loop)
+            updates.append(t_updates)
+            ratios.append(t_loop / t_updates)
+        out[env] = {"interactions_per_s": 1.0 / median(loop), "loop_ms_per_interaction": median(loop) * 1e3,
+                    "updates_ms_per_interaction": median(updates) * 1e3, "loop_over_updates": median(ratios),
+                    "updates_per_interaction": per_interaction}
+    return out
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def memory_child(env: str) -> dict:
+    """Run in a fresh process: RSS before the agent, after filling its buffer, and the peak."""
+    before = _rss_mb()
+    agent = Agent(env, "rili", seed=0, buffer_size=MEMORY_INTERACTIONS)
+    rng = np.random.default_rng(0)
+    h, o, a, s = agent.horizon, agent.obs_dim, agent.act_dim, agent.env.strategy_dim
+    buf = agent.buffer
+    for i in range(MEMORY_INTERACTIONS):
+        if i % 1000 == 0:
+            buf.start_stream()
+        buf.add(rng.normal(size=(h, o)), rng.normal(size=(h, o)), rng.normal(size=(h, a)), rng.normal(size=h),
+                rng.normal(size=s), f"p{i % 4}")
+    for _ in range(3):
+        agent._update()
+    tensor_mb = sum(v.numel() * v.element_size() for v in vars(buf).values() if isinstance(v, torch.Tensor)) / 2**20
+    return {"env": env, "interactions": len(buf), "rss_before_agent_mb": before, "rss_after_mb": _rss_mb(),
+            "agent_and_buffer_mb": _rss_mb() - before, "buffer_tensors_mb": tensor_mb,
+            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+
+
+def bench_memory(threads: int) -> dict:
+    out = {}
+    for env in ("circle", "robot"):
+        try:
+            importlib.import_module(LOOP_ENVS[env])
+        except ImportError as exc:
+            out[env] = {"skipped": str(exc)}
+            continue
+        proc = subprocess.run([sys.executable, __file__, "--memory-child", env, "--threads", str(threads)],
+                              capture_output=True, text=True, check=True)
+        out[env] = json.loads(proc.stdout.strip().splitlines()[-1])
+    return out
+
+
+# ------------------------------------------------------------------ report
+def table(result: dict) -> str:
+    lines = [f"rili update speed - torch {result['torch']}, {result['threads']} thread(s), "
+             f"{result['cpus']} CPUs, load average {result['load_before']:.1f} -> {result['load_after']:.1f}",
+             f"dense 500x256x256 matmul: {result['updates']['matmul_gflops']:.0f} GFLOP/s", "",
+             "update (Circle, paper sizes)  ms/update  (min)  GFLOP  floor ms  ours/floor  matmul-replay ms  ours/replay"]
+    for name, r in result["updates"]["algorithms"].items():
+        lines.append(f"  {name:<28}{r['update_ms']:9.2f}{r['update_ms_min']:7.2f}{r['gflop_per_update']:7.3f}"
+                     f"{r['floor_ms']:10.2f}{r['ratio_to_floor']:12.2f}{r['matmul_replay_ms']:18.2f}"
+                     f"{r['ratio_to_matmul_replay']:13.2f}")
+    lines += ["", "training loop (RILI)    interactions/s  loop ms/int  updates ms/int  loop/updates"]
+    for env, r in result["loop"].items():
+        if "skipped" in r:
+            lines.append(f"  {env:<22}skipped: {r['skipped']}")
+        else:
+            lines.append(f"  {env:<22}{r['interactions_per_s']:14.2f}{r['loop_ms_per_interaction']:13.1f}"
+                         f"{r['updates_ms_per_interaction']:16.1f}{r['loop_over_updates']:14.3f}")
+    if result.get("memory"):
+        lines += ["", f"memory (RILI, buffer of {MEMORY_INTERACTIONS} interactions)  peak RSS MB  "
+                      "agent+buffer MB  buffer tensors MB"]
+        for env, r in result["memory"].items():
+            if "skipped" in r:
+                lines.append(f"  {env:<47}skipped: {r['skipped']}")
+            else:
+                lines.append(f"  {env:<47}{r['peak_rss_mb']:11.0f}{r['agent_and_buffer_mb']:17.1f}"
+                             f"{r['buffer_tensors_mb']:19.1f}")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--json", type=Path, help="also write the results to this file")
+    parser.add_argument("--quick", action="store_true", help="fewer repeats (a smoke run, noisier)")
+    parser.add_argument("--threads", type=int, default=2, help="torch intra-op threads (default 2)")
+    parser.add_argument("--no-memory", action="store_true", help="skip the memory measurement")
+    parser.add_argument("--memory-child", help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    if args.memory_child:
+        print(json.dumps(memory_child(args.memory_child)))
+        return {}
+    repeats, per_repeat, loop_repeats, loop_interactions = (3, 5, 2, 2) if args.quick else (9, 20, 5, 4)
+    result = {"torch": torch.__version__, "threads": torch.get_num_threads(), "cpus": os.cpu_count(),
+              "machine": platform.processor() or platform.machine(), "load_before": os.getloadavg()[0]}
+    result["updates"] = bench_updates(repeats, per_repeat)
+    result["loop"] = bench_loop(loop_repeats, loop_interactions)
+    result["memory"] = {} if args.no_memory else bench_memory(args.threads)
+    result["load_after"] = os.getloadavg()[0]
+    print(table(result))
+    if args.json:
+        args.json.write_text(json.dumps(result, indent=2))
+    return result
+
+
+if __name__ == "__main__":
+    main()

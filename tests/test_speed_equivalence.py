@@ -1,0 +1,186 @@
+"""The fast update learns exactly what the plain one does.
+
+``Agent._update`` runs both critics as one batched ensemble, fused Adam, a shared backward pass
+for the actor and the temperature and a simplified log-probability. :func:`reference_update`
+below is the same update written plainly from the paper's equations — two separate Q-MLPs,
+``F.mse_loss`` per critic, textbook Adam, one backward pass per loss — and it must produce the
+same losses and weights, step for step, from the same seed.
+"""
+
+import copy
+import math
+
+import pytest
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from rili.agents import Agent
+
+SMALL = dict(hidden=64, encoder_hidden=32, decoder_hidden=16, batch_size=16, warmup=6, buffer_size=200)
+
+
+class Reference:
+    """A plain copy of an agent's learner: the same weights, optimisers and random streams."""
+
+    def __init__(self, agent: Agent) -> None:
+        cfg = agent.config
+        self.agent, self.cfg = agent, cfg
+        self.actor = copy.deepcopy(agent.actor)
+        self.q = [self._mlp(agent.critic, e) for e in range(2)]
+        self.q_target = [self._mlp(agent.critic_target, e) for e in range(2)]
+        self.encoder = copy.deepcopy(agent.encoder)
+        self.decoder = copy.deepcopy(agent.decoder)
+        self.log_alpha = agent.log_alpha.detach().clone().requires_grad_(True)
+        adam = dict(foreach=False, fused=False)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr, **adam)
+        self.critic_opt = torch.optim.Adam([p for q in self.q for p in q.parameters()], lr=cfg.lr, **adam)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.lr, **adam)
+        if self.encoder is not None:
+            self.latent_opt = torch.optim.Adam([*self.encoder.parameters(), *self.decoder.parameters()],
+                                               lr=cfg.latent_lr, **adam)
+        self.rng = copy.deepcopy(agent.rng)
+        self.torch_rng = torch.Generator().manual_seed(0)
+        self.torch_rng.set_state(agent.torch_rng.get_state())
+
+    @staticmethod
+    def _mlp(critic, e: int) -> nn.Sequential:
+        """Member e of the ensemble as an ordinary Linear-ReLU MLP."""
+        layers = []
+        for i, (w, b) in enumerate(zip(critic.weights, critic.biases)):
+            linear = nn.Linear(w.shape[1], w.shape[2])
+            with torch.no_grad():
+                linear.weight.copy_(w[e].t())
+                linear.bias.copy_(b[e, 0])
+            layers += [linear, nn.ReLU()] if i < 2 else [linear]
+        return nn.Sequential(*layers)
+
+    def sample(self, x):
+        mean, log_std = self.actor(x)
+        std = log_std.exp()
+        u = mean + std * torch.randn(mean.shape, generator=self.torch_rng)
+        scale, center = self.actor.scale, self.actor.center
+        log_prob = (-0.5 * ((u - mean) / std) ** 2 - log_std - 0.5 * math.log(2 * math.pi)
+                    - 2 * (math.log(2) - u - F.softplus(-2 * u))  # log(1 - tanh(u)^2), stably
+                    ).sum(-1) - torch.log(scale).sum()
+        return torch.tanh(u) * scale + center, log_prob
+
+    def update(self) -> dict[str, float]:
+        cfg, agent, h = self.cfg, self.agent, self.agent.horizon
+        w = agent.buffer.sample(cfg.batch_size, cfg.history, self.rng)
+        b = cfg.batch_size
+        rewards = w.rewards * cfg.reward_scale
+        out = {}
+        if cfg.latent == "learned":  # Equation 1
+            z = self.encoder(w.history)
+            z_next = self.encoder(w.next_history)
+            trajectory = torch.cat([w.next_obs.reshape(b, -1), w.actions.reshape(b, -1)], dim=-1)
+            loss = F.mse_loss(self.decoder(trajectory, z), rewards)
+            self.latent_opt.zero_grad()
+            loss.backward()
+            self.latent_opt.step()
+            out["decoder_loss"] = loss.item()
+            z, z_next = z.detach(), z_next.detach()
+        elif cfg.latent == "oracle":
+            z, z_next = w.strategy, w.next_strategy
+        else:
+            z = z_next = torch.zeros(b, 0)
+        if cfg.stability_weight > 0:
+            rewards = rewards.clone()
+            rewards[:, -1] -= cfg.stability_weight * ((z_next - z) ** 2).sum(-1)
+
+        # Equation 2, one transition at a time would read: x_t = (s_t, t/H, z), and after the
+        # last step of interaction n the next input is (s_0 of n + 1, 0, z of n + 1).
+        x, x_next = [], []
+        for t in range(h):
+            x.append(torch.cat([w.obs[:, t], torch.full((b, 1), t / h), z], dim=-1))
+            if t < h - 1:
+                x_next.append(torch.cat([w.next_obs[:, t], torch.full((b, 1), (t + 1) / h), z], dim=-1))
+            else:
+                x_next.append(torch.cat([w.next_first_obs, torch.zeros(b, 1), z_next], dim=-1))
+        x, x_next = torch.stack(x, 1).reshape(b * h, -1), torch.stack(x_next, 1).reshape(b * h, -1)
+        a = w.actions.reshape(b * h, -1)
+        alpha = self.log_alpha.exp().detach()
+
+        with torch.no_grad():
+            a_next, logp_next = self.sample(x_next)
+            xa_next = torch.cat([x_next, a_next], -1)
+            q_next = torch.min(self.q_target[0](xa_next), self.q_target[1](xa_next)).squeeze(-1)
+            target = rewards.reshape(-1) + cfg.gamma * (q_next - alpha * logp_next)
+        xa = torch.cat([x, a], -1)
+        critic_loss = sum(F.mse_loss(q(xa).squeeze(-1), target) for q in self.q)
+        self.critic_opt.zero_grad()
+        critic_loss.backward()
+        self.critic_opt.step()
+
+        a_new, logp = self.sample(x)
+        xa_new = torch.cat([x, a_new], -1)
+        q_new = torch.min(self.q[0](xa_new), self.q[1](xa_new)).squeeze(-1)
+        actor_loss = (alpha * logp - q_new).mean()
+        self.actor_opt.zero_grad()
+        actor_loss.backward()  # also fills the critics' .grad, which the next critic step clears
+        self.actor_opt.step()
+        if cfg.autotune_alpha:
+            alpha_loss = -(self.log_alpha * (logp.detach() + agent.target_entropy)).mean()
+            self.alpha_opt.zero_grad()
+            alpha_loss.backward()
+            self.alpha_opt.step()
+
+        with torch.no_grad():
+            for q, q_target in zip(self.q, self.q_target):
+                for p, p_target in zip(q.parameters(), q_target.parameters()):
+                    p_target.mul_(1 - cfg.tau).add_(cfg.tau * p)
+        out.update(critic_loss=critic_loss.item(), actor_loss=actor_loss.item(), alpha=alpha.item())
+        return out
+
+    def assert_same_weights(self, atol: float) -> None:
+        agent = self.agent
+        for ours, theirs in zip(agent.actor.parameters(), self.actor.parameters()):
+            torch.testing.assert_close(ours, theirs, rtol=0, atol=atol)
+        for critic, qs in ((agent.critic, self.q), (agent.critic_target, self.q_target)):
+            for e, q in enumerate(qs):
+                torch.testing.assert_close(self._mlp(critic, e).state_dict(), q.state_dict(), rtol=0, atol=atol)
+        torch.testing.assert_close(agent.log_alpha, self.log_alpha, rtol=0, atol=atol)
+        if self.encoder is not None:
+            for ours, theirs in zip([*agent.encoder.parameters(), *agent.decoder.parameters()],
+                                    [*self.encoder.parameters(), *self.decoder.parameters()]):
+                torch.testing.assert_close(ours, theirs, rtol=0, atol=atol)
+
+
+@pytest.mark.parametrize("algorithm", ["rili", "sac", "oracle", "sili"])
+def test_fast_update_matches_the_plain_reference(algorithm):
+    agent = Agent("circle", algorithm, seed=3, **SMALL)
+    agent.learn(SMALL["warmup"], progress=False)  # a buffer of random interactions; no update yet
+    reference = Reference(agent)
+    reference.assert_same_weights(atol=0)
+    for step in range(8):
+        ours = {k: float(v) for k, v in agent._update().items()}
+        theirs = reference.update()
+        assert ours.keys() == theirs.keys()
+        for key in ours:
+            assert ours[key] == pytest.approx(theirs[key], rel=1e-4, abs=1e-6), (step, key)
+    reference.assert_same_weights(atol=1e-5)
+
+
+def test_ensemble_critic_is_two_ordinary_mlps():
+    agent = Agent("circle", "sac", seed=0, **SMALL)
+    x, a = torch.randn(7, agent.obs_dim + 1), torch.randn(7, agent.act_dim)
+    q1, q2 = agent.critic(x, a)
+    for e, q in enumerate((q1, q2)):
+        torch.testing.assert_close(q, Reference._mlp(agent.critic, e)(torch.cat([x, a], -1)).squeeze(-1))
+
+
+def test_cuda_without_a_gpu_is_a_clear_error(tmp_path):
+    if torch.cuda.is_available():
+        pytest.skip("a GPU is present")
+    with pytest.raises(ValueError, match="CUDA"):
+        Agent("circle", "rili", device="cuda")
+    agent = Agent("circle", "rili", seed=0, **SMALL)
+    path = agent.save(tmp_path / "checkpoint.pt")
+    with pytest.raises(ValueError, match="CUDA"):
+        Agent.load(path, device="cuda")
+    from rili.cli import main
+
+    assert main(["train", "circle", "rili", "--device", "cuda", "--interactions", "1", "--out",
+                 str(tmp_path / "run"), "--no-progress"]) != 0
+    assert not (tmp_path / "run" / "checkpoint.pt").exists()
