@@ -276,6 +276,9 @@ def analyse(frame: pd.DataFrame, last: int = LAST) -> str:
     if anovas:
         out.append("## ANOVA\n")
         out.append(stats.anova_markdown(anovas) + "\n")
+    spacing = _spacing(tail, conditions)
+    if spacing:
+        out.append(spacing)
     if within and len(conditions) == 2:
         out.append(f"## {label(conditions[1])} against {label(conditions[0])} per group "
                    "(paired t-test on participant means, Holm across groups)\n")
@@ -294,6 +297,27 @@ def analyse(frame: pd.DataFrame, last: int = LAST) -> str:
                        f"{stats.format_p(c.p_holm)} |")
         out.append("")
     return "\n".join(out)
+
+
+def _spacing(tail: pd.DataFrame, conditions: Sequence[str], closeness: float = 0.1) -> str:
+    """How far apart the robot put the blocks (the paper: SILI put them at similar distances).
+
+    Per condition over the given interactions: the mean smallest gap between two blocks'
+    distances, and the share of arrangements with a gap under ``closeness`` (Tower's default),
+    where a simulated person picks at random. Empty if the CSV has no distance columns.
+    """
+    columns = [f"distance_{name}" for name in BLOCK_NAMES]
+    if not set(columns) <= set(tail.columns):
+        return ""
+    d = np.sort(tail[columns].to_numpy(dtype=float), axis=1)
+    gap = np.diff(d, axis=1).min(axis=1)
+    lines = ["## How the robot spaced the blocks (same interactions)\n",
+             f"| condition | mean smallest gap | arrangements with a gap < {closeness} |", "|---|---:|---:|"]
+    for c in conditions:
+        mask = (tail["condition"] == c).to_numpy()
+        if mask.any():
+            lines.append(f"| {LABELS.get(c, c)} | {gap[mask].mean():.3f} | {np.mean(gap[mask] < closeness):.0%} |")
+    return "\n".join(lines) + "\n"
 
 
 def _between_two_way(means: pd.DataFrame) -> stats.AnovaResult:
