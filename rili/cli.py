@@ -183,6 +183,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_demo)
+
+    from rili.app import cli as app_cli
+    p = sub.add_parser("app", help="a browser app in which you build the towers and the robot adapts (Tower)")
+    app_cli.add_arguments(p)
+    p.set_defaults(func=app_cli.cmd_app)
     return parser
 
 

@@ -1,0 +1,17 @@
+"""Play the partner yourself: a local browser app for the Tower task.
+
+A person builds towers from the four blocks the robot arranged; the robot observes the reward
+of each tower (never telling the person its target), adapts online and arranges the next
+interaction. Pieces:
+
+- :mod:`rili.app.learner` — the online learners (RILI-Transfer, or SILI/RILI learning on),
+  split into *propose* (arrange the blocks) and *observe* (score the tower, update), with
+  their state as bytes.
+- :mod:`rili.app.store` — SQLite: sessions, interactions, the learner's state, CSV export.
+- :mod:`rili.app.server` — the FastAPI app and its JSON API; ``static/`` holds the page.
+- :mod:`rili.app.pretrain` — makes the Tower models shipped in ``rili/models/tower``.
+- :mod:`rili.app.cli` — ``rili app`` and ``rili app export``.
+"""
+
+CONDITIONS = ("transfer", "sili", "rili")
+"""The agents a session can face (the study's conditions): RILI-Transfer, SILI, RILI."""

@@ -1,0 +1,517 @@
+"""The robot's side of the app: online learners that arrange blocks for a person and adapt.
+
+With a simulated partner one interaction is a single call (``Agent.learn``,
+``Transfer.interact``). With a person it has to be split in two, because the person builds
+the tower between the robot arranging the blocks and the robot seeing the reward:
+
+1. :meth:`Learner.propose` — predict the person's latent strategy from the last k
+   interactions and choose this interaction's block distances;
+2. :meth:`Learner.observe` — take the tower the person built, score it with
+   :func:`rili.envs.tower.tower_reward` and update online.
+
+The conditions (``CONDITIONS``):
+
+- ``transfer`` — RILI-Transfer on the shipped RILI model, step for step as
+  :class:`rili.agents.transfer.Transfer` does it: a k-means bank of trajectories from the
+  training buffer, the decoder's predicted reward under the predicted z picks one (epsilon
+  greedy early on), the policy stays frozen, and the encoder and decoder take Equation 1 steps
+  on the person's interactions only.
+- ``sili`` / ``rili`` — the trained SILI / RILI agent keeps learning as it trained: it acts by
+  sampling its policy under the predicted z and takes its usual update (encoder, decoder and
+  SAC) after every interaction, on its training buffer plus the person's interactions.
+
+A learner's whole state (networks, optimiser moments, buffers, random generators and the
+arrangement it is waiting on) is :meth:`Learner.to_bytes`; :meth:`Models.restore` rebuilds it
+exactly, so a server restart continues a person's session as if nothing had happened.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import io
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+
+from rili.agents.agent import Agent
+from rili.agents.buffer import InteractionBuffer
+from rili.agents.transfer import TrajectoryBank, build_bank
+from rili.app import CONDITIONS
+from rili.envs.tower import BLOCK_NAMES, DEFAULT_TARGET, N_BLOCKS, TowerEnv, check_permutation
+
+BASE_ALGORITHM = {"transfer": "rili", "sili": "sili", "rili": "rili"}
+"""Which trained model each condition starts from (its subfolder of a model directory)."""
+
+DEFAULT_MODEL_DIR = Path(__file__).resolve().parent.parent / "models" / "tower"
+"""The pretrained Tower models shipped in the package (see ``rili/models/tower/README.md``)."""
+
+STATE_FORMAT = "rili-app-learner-v1"
+BANK_FORMAT = "rili-app-bank-v1"
+BANK_FILE = "bank.pt"  # beside a model's checkpoint.pt
+PERSON_BUFFER = 1000  # interactions of one person kept by RILI-Transfer (a study has 35)
+
+# RILI-Transfer's settings: rili.agents.transfer's defaults, so the app adapts as `rili adapt` does.
+BANK_SIZE = 40
+EPSILON = 0.3
+EXPLORE_INTERACTIONS = 50
+
+
+# ----------------------------------------------------------------- the person
+class PersonTowerEnv(TowerEnv):
+    """Tower in which a person, not a simulated human, builds the tower.
+
+    Whatever tower the person built from the blocks, there is a fill order that builds exactly
+    that tower from these distances (the closest block went to some position, the second
+    closest to another, ...). ``build_person`` sets it as the partner's rule for one
+    interaction, with ``closeness=0`` so that :class:`TowerEnv` itself rebuilds the person's
+    tower — observations, reward and ``info`` come out exactly as with a simulated human.
+    """
+
+    def __init__(self, target: Sequence[Any] = DEFAULT_TARGET, observe_tower: bool = False) -> None:
+        self.person_fill: tuple[int, ...] = tuple(range(N_BLOCKS))
+        super().__init__(partners={"person": self._person_rule}, switch_prob=0.0, target=target,
+                         closeness=0.0, observe_tower=observe_tower)
+
+    def _person_rule(self, order: Any, interaction: Any, rng: np.random.Generator) -> tuple[int, ...]:
+        return self.person_fill
+
+    def build_person(self, distances: Sequence[float], tower: Sequence[int]) -> tuple[np.ndarray, dict]:
+        """Start an interaction in which the person will build ``tower`` from ``distances``."""
+        self.person_fill = fill_order_of(distances, tower)
+        return self.reset(seed=0)  # nothing carries over: the person's rule is set afresh
+
+
+def fill_order_of(distances: Sequence[float], tower: Sequence[int]) -> tuple[int, ...]:
+    """The fill order with which :func:`~rili.envs.tower.build_tower` (``closeness=0``) builds ``tower``.
+
+    Ranks the blocks as ``build_tower`` does (closest first, exact ties to the lower index) and
+    gives, for each rank, the tower position where the person put that block.
+    """
+    d = [float(x) for x in distances]
+    ranked = sorted(range(len(d)), key=d.__getitem__, reverse=True)
+    position = {block: p for p, block in enumerate(tower)}
+    return tuple(position[block] for block in ranked)
+
+
+@dataclass
+class Proposal:
+    """The robot's arrangement for one interaction.
+
+    Attributes:
+        distances: how far each block was pushed towards the person (``BLOCK_NAMES`` order;
+            fraction of the table depth, 1 = right at the person).
+        choice: RILI-Transfer's bank row (``None`` for the other agents).
+        explored: whether RILI-Transfer drew that row at random instead of the best (``None`` otherwise).
+    """
+
+    distances: list[float]
+    choice: int | None = None
+    explored: bool | None = None
+
+
+# ---------------------------------------------------------------- learners
+class Learner:
+    """An online learner facing one person; see the module docstring.
+
+    Subclasses implement ``_propose``, ``_learn`` and the state hooks. ``propose`` and
+    ``observe`` alternate, starting with ``propose``.
+    """
+
+    condition: str
+
+    def __init__(self, agent: Agent) -> None:
+        if agent.horizon != 1 or agent.env_name != "rili/Tower-v0":
+            raise ValueError(f"the app plays Tower (H = 1); this model is for {agent.env_name}")
+        self.agent = agent
+        self.env = PersonTowerEnv(target=agent.env.target, observe_tower=agent.env.observe_tower)
+        self.interactions_done = 0
+        self.pending: dict[str, Any] | None = None  # what propose() chose, until observe()
+
+    @property
+    def target(self) -> tuple[int, ...]:
+        """The robot's desired tower, block indices bottom to top (never shown to the person)."""
+        return self.env.target
+
+    def propose(self) -> Proposal:
+        """Arrange the blocks for the next interaction (calling it again returns the same)."""
+        if self.pending is None:
+            obs, info = self.env.reset(seed=0)  # Tower starts every interaction with the blocks at the robot
+            z = self.agent.latent(self._history(), info)
+            plan, choice, explored = self._propose(obs, z)
+            distances = np.clip(plan[0], 0.0, 1.0).astype(np.float64)
+            self.pending = {"obs": obs, "z": z, "plan": distances[None, :], "choice": choice, "explored": explored}
+        p = self.pending
+        return Proposal([float(x) for x in p["plan"][0]], p["choice"], p["explored"])
+
+    def observe(self, tower: Sequence[Any]) -> float:
+        """The person built ``tower`` (block indices or names, bottom to top): score it, learn; the reward."""
+        if self.pending is None:
+            raise RuntimeError("observe() before propose(): there is no arrangement to build from")
+        tower = check_permutation(tower, "tower")
+        p = self.pending
+        obs, info = self.env.build_person(p["plan"][0], tower)
+        plan = p["plan"]
+        step = self.agent.run_interaction(self.env, obs, p["z"], policy=lambda _obs, t: plan[t])
+        assert step["info"]["tower"] == tower  # the env rebuilt exactly the person's tower
+        self._learn(step, info)
+        self.interactions_done += 1
+        self.pending = None
+        return float(step["rewards"].sum())
+
+    # hooks
+    def _history(self) -> torch.Tensor:
+        raise NotImplementedError
+
+    def _propose(self, obs: np.ndarray, z: torch.Tensor) -> tuple[np.ndarray, int | None, bool | None]:
+        raise NotImplementedError
+
+    def _learn(self, step: dict, info: dict) -> None:
+        raise NotImplementedError
+
+    def _state(self) -> dict[str, Any]:
+        raise NotImplementedError
+
+    def _load_state(self, state: dict[str, Any]) -> None:
+        raise NotImplementedError
+
+    # state
+    def to_bytes(self) -> bytes:
+        """Everything needed to continue this learner exactly (see :meth:`Models.restore`)."""
+        state = {"format": STATE_FORMAT, "condition": self.condition, "interactions": self.interactions_done,
+                 "pending": self.pending, **self._state()}
+        buffer = io.BytesIO()
+        torch.save(state, buffer)
+        return buffer.getvalue()
+
+    def load_bytes(self, data: bytes) -> None:
+        """Restore :meth:`to_bytes` into this learner, freshly made from the same model."""
+        try:
+            # Our own blobs (numpy generator states inside): the database is the server's own file.
+            state = torch.load(io.BytesIO(data), map_location="cpu", weights_only=False)
+        except Exception as exc:  # torch raises many kinds for damaged bytes
+            raise ValueError(f"the stored learner state is unreadable: {exc}") from None
+        if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
+            raise ValueError(f"the stored learner state is not {STATE_FORMAT}")
+        if state["condition"] != self.condition:
+            raise ValueError(f"the stored learner state is for {state['condition']!r}, not {self.condition!r}")
+        self._load_state(state)
+        self.interactions_done = state["interactions"]
+        self.pending = state["pending"]
+
+
+class TransferLearner(Learner):
+    """RILI-Transfer facing a person: :class:`rili.agents.transfer.Transfer` split into propose/observe.
+
+    The same steps in the same order (so with a simulated person it reproduces ``Transfer``'s
+    rewards exactly; ``tests/test_app.py`` checks that): z from the person's last k
+    interactions, the decoder scores every bank trajectory, epsilon-greedy choice, the chosen
+    trajectory's actions executed open loop, then ``latent_updates`` Equation 1 steps on
+    windows of the person's interactions. The policy is never used or changed.
+    """
+
+    condition = "transfer"
+
+    def __init__(self, agent: Agent, bank: TrajectoryBank, seed: int = 0, epsilon: float = EPSILON,
+                 explore_interactions: int = EXPLORE_INTERACTIONS, latent_updates: int | None = None) -> None:
+        super().__init__(agent)
+        if agent.config.latent != "learned":
+            raise ValueError(f"RILI-Transfer needs a learned latent; {agent.algorithm!r} has none")
+        cfg = agent.config
+        self.bank = bank
+        self.epsilon, self.explore_interactions = float(epsilon), int(explore_interactions)
+        self.latent_updates = (int(round(cfg.updates_per_step * agent.horizon)) if latent_updates is None
+                               else int(latent_updates))
+        self.rng = np.random.default_rng(seed)
+        self.buffer = InteractionBuffer(min(cfg.buffer_size, PERSON_BUFFER), agent.horizon, agent.obs_dim,
+                                        agent.act_dim, self.env.strategy_dim, cfg.reward_scale)
+        self.buffer.start_stream()
+
+    def epsilon_at(self, i: int) -> float:
+        """Exploration probability at interaction ``i`` (0-based), decaying linearly as in ``Transfer``."""
+        if self.explore_interactions == 0:
+            return 0.0
+        return self.epsilon * max(0.0, 1.0 - i / self.explore_interactions)
+
+    @torch.no_grad()
+    def scores(self, z: torch.Tensor) -> torch.Tensor:
+        """The decoder's predicted total reward of every bank trajectory under z: (d,)."""
+        inputs = self.bank.inputs.to(self.agent.device)
+        return self.agent.decoder(inputs, z.to(self.agent.device).expand(len(self.bank), -1)).sum(-1)
+
+    def _history(self) -> torch.Tensor:
+        return self.buffer.recent_history(self.agent.config.history)
+
+    def _propose(self, obs, z):
+        scores = self.scores(z)
+        explored = bool(self.rng.random() < self.epsilon_at(self.interactions_done))
+        choice = int(self.rng.integers(len(self.bank))) if explored else int(torch.argmax(scores))
+        return self.bank.actions[choice].numpy().astype(np.float64), choice, explored
+
+    def _learn(self, step, info):
+        self.buffer.add(step["obs"], step["next_obs"], step["actions"], step["rewards"], info["strategy"],
+                        info["partner"])
+        if self.buffer.can_sample():
+            cfg = self.agent.config
+            for _ in range(self.latent_updates):
+                self.agent.latent_update(self.buffer.sample(cfg.batch_size, cfg.history, self.rng))
+
+    def _state(self):
+        a = self.agent
+        return {"encoder": a.encoder.state_dict(), "decoder": a.decoder.state_dict(),
+                "latent_opt": a.latent_opt.state_dict(), "buffer": self.buffer.state_dict(),
+                "rng": self.rng.bit_generator.state, "bank": dict(self.bank.__dict__),
+                "settings": {"epsilon": self.epsilon, "explore_interactions": self.explore_interactions,
+                             "latent_updates": self.latent_updates}}
+
+    def _load_state(self, state):
+        a = self.agent
+        a.encoder.load_state_dict(state["encoder"])
+        a.decoder.load_state_dict(state["decoder"])
+        a.latent_opt.load_state_dict(state["latent_opt"])
+        self.buffer.load_state_dict(state["buffer"])
+        self.rng.bit_generator.state = state["rng"]
+        self.bank = TrajectoryBank(**state["bank"])  # the bank the session began with, whatever k-means says now
+        settings = state["settings"]
+        self.epsilon, self.explore_interactions = settings["epsilon"], settings["explore_interactions"]
+        self.latent_updates = settings["latent_updates"]
+
+
+class AgentLearner(Learner):
+    """SILI or RILI facing a person: the trained agent goes on learning exactly as ``Agent.learn`` does.
+
+    It samples its policy under the z its encoder predicts from the person's last k
+    interactions (the person's interactions form a new stream of its buffer, so no history
+    leaks in from training), stores each interaction in its buffer and takes
+    ``updates_per_step`` x H full updates after it.
+    """
+
+    def __init__(self, agent: Agent, seed: int = 0) -> None:
+        super().__init__(agent)
+        self.condition = agent.algorithm
+        # This person's own random streams: sessions with different seeds explore differently.
+        agent.rng = np.random.default_rng(seed)
+        agent.torch_rng = torch.Generator(agent.device).manual_seed(seed)
+        agent.buffer.start_stream()
+
+    def _history(self) -> torch.Tensor:
+        return self.agent.buffer.recent_history(self.agent.config.history)
+
+    def _propose(self, obs, z):
+        return self.agent.predict(obs, 0, z, deterministic=False)[None, :], None, None
+
+    def _learn(self, step, info):
+        agent = self.agent
+        agent.buffer.add(step["obs"], step["next_obs"], step["actions"], step["rewards"], info["strategy"],
+                         info["partner"])
+        agent.interactions_done += 1
+        if agent.interactions_done > agent.config.warmup and agent.buffer.can_sample():
+            agent._update_credit += agent.config.updates_per_step * agent.horizon
+            n = int(agent._update_credit)
+            for _ in range(n):
+                agent._update()
+            agent._update_credit -= n
+
+    def _state(self):
+        return {"agent": self.agent.state_dict()}
+
+    def _load_state(self, state):
+        self.agent.load_state_dict(state["agent"])
+
+
+# ------------------------------------------------------------------ models
+def portable_critic(critic: dict[str, torch.Tensor], template: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """A twin critic's weights in the layout of ``template`` (this rili's ``TwinCritic``).
+
+    Two layouts exist: two separate MLPs (``q1.0.weight`` ... ``q2.4.bias``) and one ensemble
+    with both members' layers stacked (``weights.i`` of shape (2, in, out), ``biases.i`` of
+    shape (2, 1, out)). They hold the same numbers, so a model trained with one ships for the other.
+    """
+    if set(critic) == set(template):
+        return critic
+    if "weights.0" in template and "q1.0.weight" in critic:
+        out = {}
+        for i in range(3):
+            out[f"weights.{i}"] = torch.stack([critic[f"q{q}.{2 * i}.weight"].t() for q in (1, 2)]).contiguous()
+            out[f"biases.{i}"] = torch.stack([critic[f"q{q}.{2 * i}.bias"] for q in (1, 2)]).unsqueeze(1)
+        return out
+    if "q1.0.weight" in template and "weights.0" in critic:
+        out = {}
+        for i in range(3):
+            for q in (1, 2):
+                out[f"q{q}.{2 * i}.weight"] = critic[f"weights.{i}"][q - 1].t().contiguous()
+                out[f"q{q}.{2 * i}.bias"] = critic[f"biases.{i}"][q - 1, 0].clone()
+        return out
+    raise ValueError(f"cannot map critic weights {sorted(critic)} onto {sorted(template)}")
+
+
+def load_agent(path: Path, device: str = "cpu") -> Agent:
+    """``Agent.load``, tolerant of how a shipped model was slimmed and of the critic's layout.
+
+    Optimisers saved without moment estimates (see :mod:`rili.app.pretrain`) are this rili's
+    fresh ones, and the twin critic is mapped onto this rili's layout (:func:`portable_critic`),
+    so the shipped models load whichever layout the code in use has.
+    """
+    from rili.agents.agent import read_checkpoint
+
+    state = read_checkpoint(path)
+    config = {**state["config"], "device": device}
+    agent = Agent(state["env"], state["algorithm"], seed=state["seed"], env_kwargs=state["env_kwargs"], **config)
+    fresh = {name: module.state_dict() for name, module in agent._modules().items()}
+    modules = dict(state["modules"])
+    if set(modules["critic"]) != set(fresh["critic"]):
+        modules["critic_opt"] = fresh["critic_opt"]  # its moments are laid out like the old critic
+    for name in ("critic", "critic_target"):
+        modules[name] = portable_critic(modules[name], fresh[name])
+    for name, value in modules.items():
+        if name.endswith("_opt") and not value.get("state"):
+            modules[name] = fresh[name]
+    agent.load_state_dict({**state, "modules": modules})
+    return agent
+
+
+@dataclass
+class ModelInfo:
+    """One trained model a condition starts from."""
+
+    path: Path  # its checkpoint file
+    sha256: str  # of that file, recorded with every session
+    agent: Agent  # loaded once; every session works on a deep copy
+
+
+class Models:
+    """The trained models of a model directory, loaded once, and learners made from them.
+
+    Args:
+        model_dir: either a folder with one subfolder per trained algorithm (``rili/``,
+            ``sili/``, each holding ``checkpoint.pt``), as shipped in ``rili/models/tower``;
+            or one run directory of ``rili train tower ALGO`` (its ``checkpoint.pt``), which
+            serves ``transfer`` (with a learned latent) and its own algorithm.
+        device: where the networks run (``"cpu"``).
+    """
+
+    def __init__(self, model_dir: str | Path | None = None, device: str = "cpu") -> None:
+        self.model_dir = Path(model_dir) if model_dir is not None else DEFAULT_MODEL_DIR
+        if not self.model_dir.is_dir():
+            raise ValueError(f"--model {self.model_dir} is not a directory")
+        self.device = device
+        self._models: dict[Path, ModelInfo] = {}
+        self._banks: dict[Path, TrajectoryBank] = {}
+        self._lock = threading.Lock()
+        self.paths = self._find()
+        if not self.paths:
+            raise ValueError(f"{self.model_dir} holds no Tower model: expected checkpoint.pt, or "
+                             f"{'/, '.join(sorted(set(BASE_ALGORITHM.values())))}/ folders holding one")
+
+    def _find(self) -> dict[str, Path]:
+        single = self.model_dir / "checkpoint.pt"
+        if single.exists():
+            from rili.agents.agent import read_checkpoint
+
+            state = read_checkpoint(single)
+            found = {state["algorithm"]: single} if state["algorithm"] in CONDITIONS else {}
+            if state["config"]["latent"] == "learned":
+                found["transfer"] = single
+            return found
+        return {c: self.model_dir / a / "checkpoint.pt" for c, a in BASE_ALGORITHM.items()
+                if (self.model_dir / a / "checkpoint.pt").exists()}
+
+    @property
+    def conditions(self) -> list[str]:
+        """The conditions this model directory can serve, in ``CONDITIONS`` order."""
+        return [c for c in CONDITIONS if c in self.paths]
+
+    def check_condition(self, condition: str) -> None:
+        """ValueError naming the accepted conditions unless ``condition`` can be served."""
+        if condition not in self.paths:
+            raise ValueError(f"unknown or unavailable condition {condition!r}; accepted: {', '.join(self.conditions)}")
+
+    def model(self, condition: str) -> ModelInfo:
+        """The trained model behind ``condition`` (loaded on first use)."""
+        self.check_condition(condition)
+        path = self.paths[condition]
+        with self._lock:
+            if path not in self._models:
+                agent = load_agent(path, self.device)
+                if agent.env_name != "rili/Tower-v0":
+                    raise ValueError(f"{path} is a model for {agent.env_name}; the app needs a Tower model")
+                sha = hashlib.sha256(path.read_bytes()).hexdigest()
+                self._models[path] = ModelInfo(path, sha, agent)
+            return self._models[path]
+
+    def _bank(self, info: ModelInfo) -> TrajectoryBank:
+        with self._lock:
+            if info.path not in self._banks:
+                self._banks[info.path] = load_bank(info.path.parent / BANK_FILE) or make_bank(info.agent)
+            return self._banks[info.path]
+
+    def warm_up(self, condition: str) -> None:
+        """Load ``condition``'s model (and bank) now, so that the first person does not wait for it."""
+        info = self.model(condition)
+        if condition == "transfer":
+            self._bank(info)
+
+    def new_learner(self, condition: str, seed: int) -> Learner:
+        """A fresh learner for one person (nothing proposed yet)."""
+        info = self.model(condition)
+        agent = copy.deepcopy(info.agent)  # every session adapts its own networks
+        if condition == "transfer":
+            return TransferLearner(agent, self._bank(info), seed=seed)
+        return AgentLearner(agent, seed=seed)
+
+    def restore(self, condition: str, data: bytes) -> Learner:
+        """The learner saved by :meth:`Learner.to_bytes`, continuing exactly where it was."""
+        learner = self.new_learner(condition, seed=0)  # every random stream is overwritten below
+        learner.load_bytes(data)
+        return learner
+
+
+def make_bank(agent: Agent) -> TrajectoryBank:
+    """RILI-Transfer's bank for ``agent``: k-means over its buffer, seed 0 (a property of the model,
+    the same for every session)."""
+    return build_bank(agent.buffer, BANK_SIZE, seed=0)
+
+
+def save_bank(bank: TrajectoryBank, path: Path) -> None:
+    """Store a bank beside its model (``pretrain`` does, so the server need not run k-means)."""
+    from rili.io import atomic_torch_save
+
+    atomic_torch_save({"format": BANK_FORMAT, **bank.__dict__}, path)
+
+
+def load_bank(path: Path) -> TrajectoryBank | None:
+    """The bank stored at ``path``, or None if there is none."""
+    if not path.exists():
+        return None
+    state = torch.load(path, map_location="cpu", weights_only=False)
+    if not isinstance(state, dict) or state.pop("format", None) != BANK_FORMAT:
+        raise ValueError(f"{path} is not a RILI-Transfer bank ({BANK_FORMAT})")
+    return TrajectoryBank(**state)
+
+
+def tower_names(tower: Sequence[int]) -> list[str]:
+    """Block indices -> colour names."""
+    return [BLOCK_NAMES[b] for b in tower]
+
+
+def simulate_person(learner: Learner, rule: str = "ends-in", interactions: int = 35, seed: int = 0,
+                    closeness: float = 0.1) -> list[float]:
+    """Play ``learner`` against a scripted person who builds by ``rule`` (a name of ``FILL_ORDERS``).
+
+    The person is Tower's simulated human (choosing at random among blocks closer together
+    than ``closeness``), seeded by ``seed``; returns the reward of every interaction.
+    """
+    person = TowerEnv(partners=[rule], switch_prob=0.0, target=learner.target, closeness=closeness)
+    person.reset(seed=seed)
+    rewards = []
+    for i in range(interactions):
+        if i:
+            person.reset()
+        proposal = learner.propose()
+        _, _, _, _, info = person.step(np.asarray(proposal.distances))
+        rewards.append(learner.observe(info["tower"]))
+    return rewards
