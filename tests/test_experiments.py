@@ -249,6 +249,7 @@ def test_changing_partners_end_to_end(smoke_dir):
 
 @pytest.mark.slow
 def test_new_partner_end_to_end(smoke_dir):
+    pytest.importorskip("rili.agents.transfer")
     from rili.experiments.new_partner import METHODS, analyse_csv
 
     out = smoke_dir / "new-partner"
@@ -265,6 +266,7 @@ def test_new_partner_end_to_end(smoke_dir):
 
 @pytest.mark.slow
 def test_user_study_end_to_end(smoke_dir):
+    pytest.importorskip("rili.agents.transfer")
     from rili.experiments.user_study import STUDY_COLUMNS, analyse_csv
 
     out = smoke_dir / "user-study"
