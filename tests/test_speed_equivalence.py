@@ -55,6 +55,11 @@ class Reference:
             layers += [linear, nn.ReLU()] if i < 2 else [linear]
         return nn.Sequential(*layers)
 
+    def encode(self, history):
+        """The encoder as the paper's GRU: torch's own nn.GRU over the embedded interactions."""
+        _, last = self.encoder.gru(self.encoder.embed(history))
+        return self.encoder.head(last[-1])
+
     def sample(self, x):
         mean, log_std = self.actor(x)
         std = log_std.exp()
@@ -72,8 +77,8 @@ class Reference:
         rewards = w.rewards * cfg.reward_scale
         out = {}
         if cfg.latent == "learned":  # Equation 1
-            z = self.encoder(w.history)
-            z_next = self.encoder(w.next_history)
+            z = self.encode(w.history)
+            z_next = self.encode(w.next_history)
             trajectory = torch.cat([w.next_obs.reshape(b, -1), w.actions.reshape(b, -1)], dim=-1)
             loss = F.mse_loss(self.decoder(trajectory, z), rewards)
             self.latent_opt.zero_grad()
@@ -168,6 +173,18 @@ def test_ensemble_critic_is_two_ordinary_mlps():
     q1, q2 = agent.critic(x, a)
     for e, q in enumerate((q1, q2)):
         torch.testing.assert_close(q, Reference._mlp(agent.critic, e)(torch.cat([x, a], -1)).squeeze(-1))
+
+
+def test_encoder_is_torchs_gru_and_pair_is_two_histories():
+    agent = Agent("circle", "rili", seed=0, **SMALL)
+    agent.learn(SMALL["warmup"], progress=False)
+    w = agent.buffer.sample(32, agent.config.history, agent.rng)
+    reference = Reference(agent)
+    torch.testing.assert_close(agent.encoder(w.history), reference.encode(w.history))
+    z, z_next = agent.encoder.pair(w.window)
+    torch.testing.assert_close(z, reference.encode(w.history))
+    torch.testing.assert_close(z_next, reference.encode(w.next_history))
+    assert z.requires_grad and not z_next.requires_grad
 
 
 def test_cuda_without_a_gpu_is_a_clear_error(tmp_path):

@@ -243,9 +243,8 @@ class Agent:
 
         Returns z of interactions n and n + 1 (detached) and the loss; RILI-Transfer calls this alone.
         """
-        dev, b = self.device, w.rewards.shape[0]
-        both = self.encoder(torch.cat([w.history, w.next_history]).to(dev))
-        z, z_next = both[:b], both[b:]
+        dev = self.device
+        z, z_next = self.encoder.pair(w.window.to(dev))  # z^n, and z^{n+1} (no gradient: a target)
         trajectory = self.decoder_input(w.next_obs.to(dev), w.actions.to(dev))
         latent_loss = F.mse_loss(self.decoder(trajectory, z), w.rewards.to(dev) * self.config.reward_scale)
         self.latent_opt.zero_grad(set_to_none=True)

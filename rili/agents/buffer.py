@@ -26,6 +26,7 @@ class Windows:
     features: torch.Tensor  # (B, F): the encoder's input vector of interaction n
     history: torch.Tensor  # (B, k, F): interactions n-k .. n-1 (zeros before the stream's start)
     next_history: torch.Tensor  # (B, k, F): interactions n-k+1 .. n
+    window: torch.Tensor  # (B, k+1, F): interactions n-k .. n; history and next_history are its views
     next_first_obs: torch.Tensor  # (B, obs_dim): s_0 of interaction n+1
     strategy: torch.Tensor  # (B, S): true strategy of n (Oracle only)
     next_strategy: torch.Tensor  # (B, S): true strategy of n+1
@@ -146,6 +147,7 @@ class InteractionBuffer:
             features=self.features[slots_t],
             history=feats[:, :k],
             next_history=feats[:, 1:],
+            window=feats,
             next_first_obs=self.obs[nxt_t, 0],
             strategy=self.strategies[slots_t],
             next_strategy=self.strategies[nxt_t],

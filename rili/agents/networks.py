@@ -31,6 +31,11 @@ class Encoder(nn.Module):
     Each interaction enters the GRU as one step: its states, actions and (scaled) rewards
     flattened into a vector, so the recurrence runs over the k interactions of the history.
     Interactions missing at the start of a stream enter as zeros.
+
+    The GRU's weights live in ``self.gru`` (an ``nn.GRU``, so checkpoints keep its names), but its
+    recurrence is written out (the same equations as ``nn.GRU``): the input side of every step is
+    one matmul for the whole sequence, which :meth:`pair` shares between the two overlapping
+    histories an update needs.
     """
 
     def __init__(self, interaction_dim: int, latent_dim: int, hidden: int = 128) -> None:
@@ -41,8 +46,35 @@ class Encoder(nn.Module):
 
     def forward(self, history: torch.Tensor) -> torch.Tensor:
         """``history``: (B, k, interaction_dim), oldest first. Returns z: (B, latent_dim)."""
-        _, last = self.gru(self.embed(history))
-        return self.head(last[-1])
+        return self._recur(self._inputs(history))
+
+    def pair(self, window: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """z of interactions n and n + 1 from ``window`` (B, k + 1, interaction_dim): the features
+        of n - k .. n, whose first k are n's history and last k are n + 1's. The first z carries
+        gradients; the second, a bootstrap target, does not."""
+        gates = self._inputs(window)
+        z = self._recur(gates[:, :-1])
+        with torch.no_grad():
+            z_next = self._recur(gates[:, 1:])
+        return z, z_next
+
+    def _inputs(self, x: torch.Tensor) -> torch.Tensor:
+        """The input side of the GRU's gates for every step, (B, T, 3 * hidden): W_i x_t + b_i."""
+        return nn.functional.linear(self.embed(x), self.gru.weight_ih_l0, self.gru.bias_ih_l0)
+
+    def _recur(self, gates: torch.Tensor) -> torch.Tensor:
+        """``nn.GRU``'s recurrence from h_0 = 0 over input gates (B, T, 3 * hidden); z from h_T:
+        r, u = sigmoid(gi + gh) on the first two thirds, n = tanh(gi_n + r * gh_n), h = (1 - u) n + u h."""
+        g, size = self.gru, self.gru.hidden_size
+        h = None
+        for gi in gates.unbind(1):
+            gh = g.bias_hh_l0 if h is None else nn.functional.linear(h, g.weight_hh_l0, g.bias_hh_l0)
+            gi_ru, gi_n = gi.split([2 * size, size], dim=-1)
+            gh_ru, gh_n = gh.split([2 * size, size], dim=-1)
+            r, u = torch.sigmoid(gi_ru + gh_ru).chunk(2, dim=-1)
+            n = torch.tanh(gi_n + r * gh_n)
+            h = (1 - u) * n if h is None else n + u * (h - n)
+        return self.head(h)
 
 
 class Decoder(nn.Module):
