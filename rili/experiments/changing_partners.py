@@ -203,7 +203,7 @@ def plot(frame: pd.DataFrame, bound: pd.DataFrame | None, stem: str | Path) -> l
     envs = [e for e in ENVS if e in set(data["env"])]
     methods = _methods_in(data)
     columns = list(DYNAMICS) + ["average"]
-    fig, axes = plt.subplots(1, len(envs), figsize=(4.6 * len(envs), 3.8), dpi=120, squeeze=False)
+    fig, axes = plt.subplots(1, len(envs), figsize=(4.6 * len(envs), 4.1), dpi=120, squeeze=False)
     width = 0.8 / len(methods)
     for ax, env in zip(axes[0], envs):
         sub = data[data["env"] == env]
@@ -226,8 +226,9 @@ def plot(frame: pd.DataFrame, bound: pd.DataFrame | None, stem: str | Path) -> l
         ax.set_title(env.capitalize())
         ax.set_ylabel("cost per interaction")
         ax.grid(axis="y", alpha=0.3)
-    axes[0][0].legend(frameon=False, fontsize=8)
-    fig.tight_layout()
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), frameon=False, fontsize=9)
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
     paths = save_figure(fig, stem)
     plt.close(fig)
     return paths
