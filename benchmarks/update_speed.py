@@ -22,6 +22,10 @@ It prints one table:
 Timings on a shared 2-core machine are noisy: every figure is a median over repeats, and every
 ratio is taken between measurements interleaved in the same repeat, so a burst of load from
 another process hits both sides of it.
+
+OpenMP's wait policy is set before torch starts (``--omp-wait-policy``, default ``passive``
+unless ``OMP_WAIT_POLICY`` is set): with other processes busy on the same two cores, spinning
+(``active``) threads make two-thread updates 10-20 times slower.
 """
 
 from __future__ import annotations
@@ -38,12 +42,34 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-import torch
-from torch.utils._python_dispatch import TorchDispatchMode
-from torch.utils.flop_counter import FlopCounterMode
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+def _wait_policy(argv: list[str]) -> str:
+    """--omp-wait-policy, applied before torch starts its OpenMP threads (it cannot change later)."""
+    for i, arg in enumerate(argv):
+        if arg == "--omp-wait-policy" and i + 1 < len(argv):
+            return argv[i + 1]
+        if arg.startswith("--omp-wait-policy="):
+            return arg.split("=", 1)[1]
+    return os.environ.get("OMP_WAIT_POLICY", "passive")
+
+
+os.environ["OMP_WAIT_POLICY"] = _wait_policy(sys.argv[1:]).upper()
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from torch.utils._python_dispatch import TorchDispatchMode  # noqa: E402
+from torch.utils.flop_counter import FlopCounterMode  # noqa: E402
+
+def _root(argv: list[str]) -> str:
+    """--root: the checkout whose rili is measured (default: this file's), e.g. an older commit's."""
+    for i, arg in enumerate(argv):
+        if arg == "--root" and i + 1 < len(argv):
+            return argv[i + 1]
+    return str(Path(__file__).resolve().parents[1])
+
+
+ROOT = _root(sys.argv[1:])
+sys.path.insert(0, ROOT)
 
 from rili.agents import Agent  # noqa: E402
 
@@ -168,6 +194,7 @@ def bench_updates(repeats: int, per_repeat: int) -> dict:
             "gflop_per_update": flops[name] / 1e9,
             "floor_ms": median(floor_samples[name]) * 1e3,
             "ratio_to_floor": median(ratios),
+            "ratio_to_floor_best": min(samples[name]) / min(floor_samples[name]),
             "matmul_replay_ms": median(replay_samples[name]) * 1e3,
             "ratio_to_matmul_replay": median(replay_ratios),
             "matmuls_per_update": len(replays[name]),
@@ -175,7 +202,9 @@ def bench_updates(repeats: int, per_repeat: int) -> dict:
     return out
 
 
-def bench_loop(repeats: int, interactions: int) -> dict:
+def bench_loop(repeats: int) -> dict:
+    """Each repeat: one interaction of ``Agent.learn`` (its updates included), then as many
+    updates alone; the ratio of the two, back to back, is what the loop adds to its updates."""
     out = {}
     for env, module in LOOP_ENVS.items():
         try:
@@ -185,13 +214,14 @@ def bench_loop(repeats: int, interactions: int) -> dict:
             out[env] = {"skipped": str(exc)}
             continue
         per_interaction = agent.config.updates_per_step * agent.horizon
+        n = max(1, int(round(per_interaction)))
         loop, updates, ratios = [], [], []
         agent.learn(1, progress=False)
         for _ in range(repeats):
             start = time.perf_counter()
-            agent.learn(interactions, progress=False)
-            t_loop = (time.perf_counter() - start) / interactions
-            t_updates = time_updates(agent, int(interactions * per_interaction)) * per_interaction
+            agent.learn(1, progress=False)
+            t_loop = time.perf_counter() - start
+            t_updates = time_updates(agent, n) * per_interaction
             loop.append(t_loop)
             updates.append(t_updates)
             ratios.append(t_loop / t_updates)
@@ -207,7 +237,14 @@ def _rss_mb() -> float:
 
 
 def memory_child(env: str) -> dict:
-    """Run in a fresh process: RSS before the agent, after filling its buffer, and the peak."""
+    """Run in a fresh process: RSS before the agent, after filling its buffer, and the peak.
+
+    "Before" is taken after torch has loaded what any training loads on first use (its
+    optimiser module pulls in sympy, ~70 MB; the first matmul, MKL's kernels), so the
+    difference is what the agent and its buffer hold."""
+    warm = [torch.nn.Parameter(torch.zeros(4))]
+    torch.optim.Adam(warm, fused=True)
+    torch.mm(torch.randn(64, 64), torch.randn(64, 64)).sum()
     before = _rss_mb()
     agent = Agent(env, "rili", seed=0, buffer_size=MEMORY_INTERACTIONS)
     rng = np.random.default_rng(0)
@@ -234,7 +271,9 @@ def bench_memory(threads: int) -> dict:
         except ImportError as exc:
             out[env] = {"skipped": str(exc)}
             continue
-        proc = subprocess.run([sys.executable, __file__, "--memory-child", env, "--threads", str(threads)],
+        proc = subprocess.run([sys.executable, __file__, "--memory-child", env, "--threads", str(threads),
+                               "--root", ROOT,
+                               "--omp-wait-policy", os.environ["OMP_WAIT_POLICY"].lower()],
                               capture_output=True, text=True, check=True)
         out[env] = json.loads(proc.stdout.strip().splitlines()[-1])
     return out
@@ -242,13 +281,15 @@ def bench_memory(threads: int) -> dict:
 
 # ------------------------------------------------------------------ report
 def table(result: dict) -> str:
-    lines = [f"rili update speed - torch {result['torch']}, {result['threads']} thread(s), "
+    lines = [f"rili update speed - torch {result['torch']}, {result['threads']} thread(s) "
+             f"(OpenMP wait {result.get('omp_wait_policy', '?')}), "
              f"{result['cpus']} CPUs, load average {result['load_before']:.1f} -> {result['load_after']:.1f}",
              f"dense 500x256x256 matmul: {result['updates']['matmul_gflops']:.0f} GFLOP/s", "",
-             "update (Circle, paper sizes)  ms/update  (min)  GFLOP  floor ms  ours/floor  matmul-replay ms  ours/replay"]
+             "update (Circle, paper sizes)  ms/update  (min)  GFLOP  floor ms  ours/floor  (best)  matmul-replay ms  ours/replay"]
     for name, r in result["updates"]["algorithms"].items():
         lines.append(f"  {name:<28}{r['update_ms']:9.2f}{r['update_ms_min']:7.2f}{r['gflop_per_update']:7.3f}"
-                     f"{r['floor_ms']:10.2f}{r['ratio_to_floor']:12.2f}{r['matmul_replay_ms']:18.2f}"
+                     f"{r['floor_ms']:10.2f}{r['ratio_to_floor']:12.2f}{r.get('ratio_to_floor_best', float('nan')):8.2f}"
+                     f"{r['matmul_replay_ms']:18.2f}"
                      f"{r['ratio_to_matmul_replay']:13.2f}")
     lines += ["", "training loop (RILI)    interactions/s  loop ms/int  updates ms/int  loop/updates"]
     for env, r in result["loop"].items():
@@ -275,17 +316,21 @@ def main(argv=None) -> dict:
     parser.add_argument("--quick", action="store_true", help="fewer repeats (a smoke run, noisier)")
     parser.add_argument("--threads", type=int, default=2, help="torch intra-op threads (default 2)")
     parser.add_argument("--no-memory", action="store_true", help="skip the memory measurement")
+    parser.add_argument("--omp-wait-policy", choices=["passive", "active", "PASSIVE", "ACTIVE"],
+                        help="OpenMP wait policy (default passive, or $OMP_WAIT_POLICY)")
+    parser.add_argument("--root", help="measure the rili of this checkout (default: this file's)")
     parser.add_argument("--memory-child", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     if args.memory_child:
         print(json.dumps(memory_child(args.memory_child)))
         return {}
-    repeats, per_repeat, loop_repeats, loop_interactions = (3, 5, 2, 2) if args.quick else (9, 20, 5, 4)
+    repeats, per_repeat, loop_repeats = (3, 5, 3) if args.quick else (11, 20, 15)
     result = {"torch": torch.__version__, "threads": torch.get_num_threads(), "cpus": os.cpu_count(),
+              "omp_wait_policy": os.environ["OMP_WAIT_POLICY"].lower(), "root": ROOT,
               "machine": platform.processor() or platform.machine(), "load_before": os.getloadavg()[0]}
     result["updates"] = bench_updates(repeats, per_repeat)
-    result["loop"] = bench_loop(loop_repeats, loop_interactions)
+    result["loop"] = bench_loop(loop_repeats)
     result["memory"] = {} if args.no_memory else bench_memory(args.threads)
     result["load_after"] = os.getloadavg()[0]
     print(table(result))

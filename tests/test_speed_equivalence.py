@@ -16,6 +16,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from rili.agents import Agent
+from rili.agents.networks import LOG_STD_MAX, LOG_STD_MIN
 
 SMALL = dict(hidden=64, encoder_hidden=32, decoder_hidden=16, batch_size=16, warmup=6, buffer_size=200)
 
@@ -61,7 +62,8 @@ class Reference:
         return self.encoder.head(last[-1])
 
     def sample(self, x):
-        mean, log_std = self.actor(x)
+        mean, log_std = self.actor.trunk(x).chunk(2, dim=-1)  # the plain MLP, nn.Linear layers
+        log_std = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
         std = log_std.exp()
         u = mean + std * torch.randn(mean.shape, generator=self.torch_rng)
         scale, center = self.actor.scale, self.actor.center

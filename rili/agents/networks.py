@@ -103,7 +103,14 @@ class Actor(nn.Module):
                                       + torch.log(self.scale).sum())
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        mean, log_std = self.trunk(x).chunk(2, dim=-1)
+        first, *rest = self.trunk
+        # The first layer as x @ W^T with W^T made contiguous: its weight gradient is then computed
+        # as x^T g, (in, hidden), rather than g^T x, (hidden, in); with few inputs (in ~ 15) the
+        # latter is a shape MKL splits badly over two threads (4x slower), the former is not.
+        h = torch.addmm(first.bias, x, first.weight.t().contiguous()) if x.dim() == 2 else first(x)
+        for layer in rest:
+            h = layer(h)
+        mean, log_std = h.chunk(2, dim=-1)
         return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
 
     def sample(self, x: torch.Tensor, generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
