@@ -8,6 +8,8 @@ finished, so a rerun of an experiment only does what is missing.
 
 :func:`run_tasks` maps a function over independent tasks: in this process for ``jobs=1``,
 otherwise as Ray tasks (``ray.init(num_cpus=jobs)`` locally, or a cluster at ``address``).
+On a cluster every node needs rili installed and the run folders on a filesystem all nodes
+share (tasks read and write them directly; only results travel through Ray).
 """
 
 from __future__ import annotations
