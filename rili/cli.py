@@ -184,6 +184,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_demo)
 
+    from rili.agents import transfer
+    p = sub.add_parser("adapt", help="adapt a trained run to a new partner (RILI-Transfer, -Scratch, -Resume)")
+    transfer.add_arguments(p)
+    p.set_defaults(func=transfer.cmd_adapt)
+
     from rili.app import cli as app_cli
     p = sub.add_parser("app", help="a browser app in which you build the towers and the robot adapts (Tower)")
     app_cli.add_arguments(p)

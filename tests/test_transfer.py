@@ -1,0 +1,231 @@
+"""Adapting to new partners: the bank, RILI-Transfer's invariants, the three methods, the CLI."""
+
+import copy
+import csv
+
+import numpy as np
+import pytest
+import torch
+
+from rili.agents import Agent
+from rili.agents.transfer import METHODS, Transfer, adapt, build_bank, partner_env_kwargs
+from rili.cli import main
+
+TINY = dict(hidden=16, encoder_hidden=16, decoder_hidden=16, batch_size=8, warmup=10, updates_per_step=0.1,
+            buffer_size=500)
+
+
+@pytest.fixture(scope="module")
+def tiny_agent():
+    """A barely trained RILI on Circle's Dynamics 1-3: enough buffer and networks to adapt from."""
+    agent = Agent("circle", "rili", seed=0, **TINY)
+    agent.learn(30, progress=False)
+    return agent
+
+
+def weights(module: torch.nn.Module) -> dict[str, torch.Tensor]:
+    return {k: v.clone() for k, v in module.state_dict().items()}
+
+
+def same(a: dict, b: dict) -> bool:
+    return all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_bank_holds_distinct_buffer_trajectories(tiny_agent):
+    buf = tiny_agent.buffer
+    bank = build_bank(buf, size=12, seed=0)
+    assert len(bank) == 12
+    assert len(set(bank.index.tolist())) == 12  # distinct slots
+    assert all(0 <= i < len(buf) for i in bank.index)
+    idx = torch.from_numpy(bank.index)
+    # Each entry is the buffer's trajectory itself, not a centroid.
+    assert torch.equal(bank.actions, buf.actions[idx])
+    assert torch.equal(bank.next_obs, buf.next_obs[idx])
+    assert torch.equal(bank.inputs, Agent.decoder_input(buf.next_obs[idx], buf.actions[idx]))
+    # A bank larger than the buffer is the whole buffer.
+    assert sorted(build_bank(buf, size=1000).index.tolist()) == list(range(len(buf)))
+    with pytest.raises(ValueError, match="at least 1"):
+        build_bank(buf, size=0)
+
+
+def test_bank_is_diverse(tiny_agent):
+    """k-means picks spread-out trajectories: on average farther apart than a random pick."""
+    buf = tiny_agent.buffer
+    points = Agent.decoder_input(buf.next_obs[: len(buf)], buf.actions[: len(buf)])
+    bank = build_bank(buf, size=8, seed=0)
+    spread = torch.pdist(points[torch.from_numpy(bank.index)]).mean()
+    rng = np.random.default_rng(0)
+    random_spread = np.mean([float(torch.pdist(points[rng.choice(len(buf), 8, replace=False)]).mean())
+                             for _ in range(20)])
+    assert spread > random_spread
+
+
+def test_transfer_freezes_the_policy_and_adapts_the_latent_model(tiny_agent):
+    before = {name: weights(getattr(tiny_agent, name)) for name in ("actor", "critic", "critic_target",
+                                                                      "encoder", "decoder")}
+    result = adapt(tiny_agent, "new", "transfer", interactions=8, seed=1, progress=False, bank_size=6)
+    adapted = result.agent
+    assert adapted is not tiny_agent
+    for name in ("actor", "critic", "critic_target"):
+        assert same(weights(getattr(adapted, name)), before[name]), f"{name} changed"
+    for name in ("encoder", "decoder"):
+        assert not same(weights(getattr(adapted, name)), before[name]), f"{name} did not adapt"
+    # The caller's agent is left as it was.
+    for name, w in before.items():
+        assert same(weights(getattr(tiny_agent, name)), w)
+    assert result.rewards.shape == (8,)
+    assert np.all(result.rewards < 0)  # Circle's rewards are negative distances
+    assert result.transfer.buffer.total == 8
+    assert set(result.transfer.buffer.partner_names) == {"new"}
+
+
+def test_transfer_executes_the_banks_best_trajectory(tiny_agent):
+    agent = Agent("circle", "rili", seed=0, **TINY)
+    agent.load_state_dict(copy.deepcopy(tiny_agent.state_dict()))
+    transfer = Transfer(agent, agent.make_env(**partner_env_kwargs(agent, "new")), bank_size=10, epsilon=0.0, seed=3)
+    for _ in range(6):
+        # What the decoder predicts for each bank trajectory under z from the last k interactions.
+        with torch.no_grad():
+            z = agent.encoder(transfer.buffer.recent_history(agent.config.history).unsqueeze(0))
+            predicted = agent.decoder(transfer.bank.inputs, z.expand(len(transfer.bank), -1)).sum(-1)
+        record = transfer.interact()
+        best = int(torch.argmax(predicted))
+        assert not record["explored"]
+        assert record["choice"] == best
+        np.testing.assert_allclose(record["actions"], transfer.bank.actions[best].numpy(), atol=1e-6)
+
+
+def test_replay_mixes_the_original_partners_into_each_batch(tiny_agent, monkeypatch):
+    agent = copy.deepcopy(tiny_agent)
+    transfer = Transfer(agent, agent.make_env(partner="new"), bank_size=5, replay=0.5, latent_updates=2)
+    sizes = []
+    original = agent.latent_update
+    monkeypatch.setattr(agent, "latent_update", lambda w: sizes.append(len(w.index)) or original(w))
+    old_sample = agent.buffer.sample
+    monkeypatch.setattr(agent.buffer, "sample", lambda b, k, rng: sizes.append(("old", b)) or old_sample(b, k, rng))
+    for _ in range(3):
+        transfer.interact()
+    # From the second interaction on: 4 windows of the original partners join 4 of the new one.
+    assert sizes == [("old", 4), 8, ("old", 4), 8] * 2
+    with pytest.raises(ValueError, match="replay"):
+        Transfer(agent, agent.make_env(partner="new"), replay=1.0)
+
+
+def test_exploration_schedule(tiny_agent):
+    transfer = Transfer(tiny_agent, tiny_agent.make_env(partner="new"), bank_size=5, epsilon=0.4,
+                        explore_interactions=10)
+    assert transfer.epsilon_at(0) == pytest.approx(0.4)
+    assert transfer.epsilon_at(5) == pytest.approx(0.2)
+    assert transfer.epsilon_at(10) == 0.0 and transfer.epsilon_at(100) == 0.0
+    always = Transfer(copy.deepcopy(tiny_agent), tiny_agent.make_env(partner="new"), bank_size=5, epsilon=1.0,
+                      explore_interactions=1000, latent_updates=0)
+    assert all(always.interact()["explored"] for _ in range(5))
+    with pytest.raises(ValueError, match="epsilon"):
+        Transfer(tiny_agent, tiny_agent.make_env(partner="new"), epsilon=1.5)
+
+
+@pytest.mark.parametrize("method", ["scratch", "resume"])
+def test_scratch_and_resume_train_on_the_new_partner_alone(tiny_agent, method):
+    optimiser = copy.deepcopy(tiny_agent.actor_opt.state_dict())
+    result = adapt(tiny_agent, "new", method, interactions=5, seed=2, progress=False)
+    adapted = result.agent
+    assert result.rewards.shape == (5,)
+    assert adapted.interactions_done == 5 and adapted.buffer.total == 5
+    assert adapted.buffer.partner_names == ["new"]
+    assert not same(weights(adapted.actor), weights(tiny_agent.actor))  # both keep training the policy
+    # Resume acts with the trained policy from the start; Scratch begins with random warmup.
+    assert adapted.config.warmup == (0 if method == "resume" else tiny_agent.config.warmup)
+    # The caller's agent is untouched, its optimiser's moments included.
+    after = tiny_agent.actor_opt.state_dict()["state"]
+    assert all(torch.equal(after[i]["exp_avg"], optimiser["state"][i]["exp_avg"]) for i in after)
+
+
+def test_resume_starts_from_the_trained_networks_and_scratch_does_not(tiny_agent):
+    # One interaction, no update yet (a window needs two interactions).
+    resume = adapt(tiny_agent, "new", "resume", interactions=1, seed=2, progress=False).agent
+    for name in ("actor", "critic", "critic_target", "encoder", "decoder"):
+        assert same(weights(getattr(resume, name)), weights(getattr(tiny_agent, name)))
+    scratch = adapt(tiny_agent, "new", "scratch", interactions=1, seed=2, progress=False).agent
+    assert not same(weights(scratch.actor), weights(tiny_agent.actor))
+
+
+def test_unknown_method_and_partner(tiny_agent):
+    with pytest.raises(ValueError, match="transfer, scratch, resume"):
+        adapt(tiny_agent, "new", "finetune", interactions=3)
+    with pytest.raises(ValueError, match="unknown partner"):
+        adapt(tiny_agent, "nobody", "transfer", interactions=3)
+    with pytest.raises(ValueError, match="transfer"):
+        adapt(tiny_agent, "new", "scratch", interactions=3, bank_size=4)
+    sac = Agent("circle", "sac", seed=0, **TINY)
+    sac.learn(3, progress=False)
+    with pytest.raises(ValueError, match="learned latent"):
+        adapt(sac, "new", "transfer", interactions=3)
+    assert METHODS == ("transfer", "scratch", "resume")
+
+
+def test_a_partner_of_your_own(tiny_agent):
+    calls = []
+
+    def stubborn(angle, interaction, rng):
+        calls.append(1)
+        return angle  # never moves
+
+    result = adapt(tiny_agent, "stubborn", "transfer", interactions=4, progress=False, bank_size=4,
+                   env_kwargs={"partners": {"stubborn": stubborn}})
+    assert len(calls) == 3  # the partner reacts between interactions
+    assert {r["partner"] for r in result.records} == {"stubborn"}
+    scratch = adapt(tiny_agent, "stubborn", "scratch", interactions=3, progress=False,
+                    env_kwargs={"partners": {"stubborn": stubborn}})
+    assert scratch.agent.env.partners == {"stubborn": stubborn}
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run") / "circle-rili"
+    argv = ["train", "circle", "rili", "--interactions", "25", "--out", str(out), "--no-progress",
+            "--set", *(f"{k}={v}" for k, v in TINY.items())]
+    assert main(argv) == 0
+    return out
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_cli_adapt(tiny_run, tmp_path, method, capsys):
+    out = tmp_path / method
+    argv = ["adapt", str(tiny_run), "--partner", "new", "--method", method, "--interactions", "6", "--seed", "1",
+            "--out", str(out), "--no-progress", "--bank-size", "5"]
+    assert main(argv) == 0
+    assert "mean reward" in capsys.readouterr().out
+    with open(out / "rewards.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["interaction"]) for r in rows] == list(range(1, 7))
+    assert all(float(r["reward"]) < 0 for r in rows)
+    assert (out / "rewards.png").read_bytes()[:4] == b"\x89PNG"
+    agent = Agent.load(out)
+    if method == "transfer":
+        assert (out / "transfer.pt").exists()
+        assert set(rows[0]) == {"interaction", "reward", "choice", "explored"}
+    else:
+        assert agent.interactions_done == 6
+
+
+def test_cli_adapt_errors(tiny_run, tmp_path, capsys):
+    assert main(["adapt", str(tiny_run), "--partner", "new", "--method", "nope", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "transfer, scratch, resume" in err
+    assert main(["adapt", str(tmp_path / "missing"), "--partner", "new", "--method", "transfer"]) == 2
+    assert "no checkpoint" in capsys.readouterr().err
+    assert main(["adapt", str(tiny_run), "--partner", "nobody", "--method", "scratch", "--no-progress"]) == 2
+    assert "unknown partner" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_transfer_adapts_to_the_new_partner_faster_than_scratch(circle_rili_dynamics123):
+    """The paper's second experiment in miniature: from a RILI trained on Dynamics 1-3, Circle's
+    `new` partner. Over the first 100 interactions RILI-Transfer earns more than RILI-Scratch
+    (mean over three paired seeds: the same seed gives both the same initial partner)."""
+    agent = circle_rili_dynamics123
+    seeds = (200, 201, 202)
+    means = {method: float(np.mean([adapt(agent, "new", method, interactions=100, seed=s, progress=False)
+                                    .rewards.mean() for s in seeds]))
+             for method in ("transfer", "scratch")}
+    assert means["transfer"] > means["scratch"] + 25, means
