@@ -8,7 +8,8 @@ with Dynamics 1-3 against a partner it has never met and compares three ways to 
   partners (the *bank*). Before each interaction the encoder predicts z from the last k
   interactions with the new partner, the decoder predicts every bank trajectory's total reward
   under z, and the best one is executed (its actions, open loop). After each interaction the
-  encoder and decoder take Equation 1 steps on the new partner's interactions only.
+  encoder and decoder take Equation 1 steps on the new partner's interactions (optionally with
+  some of the original partners' replayed, ``replay``, see below).
 - ``scratch`` (RILI-Scratch): a fresh agent of the same configuration, trained on the new
   partner alone.
 - ``resume`` (RILI-Resume): the trained encoder, decoder, policy and critics (and their
@@ -19,6 +20,15 @@ trajectory drawn uniformly is executed instead of the decoder's best, where epsi
 linearly from ``epsilon`` at the first interaction to 0 after ``explore_interactions``. The
 decoder only learns the rewards of what is executed, so a few trajectories it would not pick
 keep its ranking honest early on; afterwards the choice is purely greedy, as in the paper.
+
+Replay (an option; the default 0 is the paper's procedure): ``replay=0.5`` draws half of each
+Equation 1 batch from the original partners' buffer. Trained on a few dozen executed
+interactions only, the decoder fits those and forgets how reward depends on the rest of the
+bank, which is what the choice ranks; the replayed half keeps it grounded on every kind of
+trajectory (and keeps the model of the original partners). Measured on Circle's ``new`` partner
+from 300-interaction RILI agents (3 agents x 5 seeds, mean reward of the first 100 interactions):
+-947 (sd 174, worst -1109; above RILI-Scratch in 12 of 15 paired runs) without replay, -927
+(sd 41, worst -1018; 15 of 15) with half replay; Scratch -1086.
 
 Example::
 
@@ -119,10 +129,9 @@ class Transfer:
         explore_interactions: epsilon decays linearly to 0 over this many interactions.
         latent_updates: Equation 1 steps after each interaction (default: the agent's
             ``updates_per_step`` x horizon, RILI's own ratio).
-        replay: fraction of each batch drawn from the original partners' buffer (0: the
-            paper's procedure, the new partner's interactions alone). Mixing some in keeps the
-            decoder's reward model grounded on the whole bank while it adapts, and the model
-            of the original partners from being forgotten.
+        replay: fraction of each Equation 1 batch drawn from the original partners' buffer
+            (0: the paper's procedure, the new partner's interactions alone; 0.5 is more robust
+            at small training budgets, see the module docstring).
         seed: seeds the environment stream, k-means, exploration and batch sampling.
     """
 
@@ -148,7 +157,8 @@ class Transfer:
         self.rng = np.random.default_rng(self.seed)
         self.bank = build_bank(agent.buffer, bank_size, seed=self.seed)
         self._bank_inputs = self.bank.inputs.to(agent.device)
-        # The new partner's interactions only: Equation 1 adapts to them, not to the old partners.
+        # The new partner's interactions, a stream of their own (the encoder's history never mixes
+        # partners); replayed windows are drawn from the agent's buffer of the original partners.
         self.buffer = InteractionBuffer(cfg.buffer_size, agent.horizon, agent.obs_dim, agent.act_dim,
                                         env.strategy_dim, cfg.reward_scale)
         self.interactions_done = 0
@@ -190,7 +200,7 @@ class Transfer:
         losses = []
         if self.buffer.can_sample():
             cfg = agent.config
-            old = int(round(self.replay * cfg.batch_size))
+            old = int(round(self.replay * cfg.batch_size)) if agent.buffer.can_sample() else 0
             for _ in range(self.latent_updates):
                 windows = self.buffer.sample(cfg.batch_size - old, cfg.history, self.rng)
                 if old:
@@ -226,7 +236,8 @@ class Transfer:
         """The bank, the new partner's buffer and the settings (the networks live in the agent)."""
         return {"bank": self.bank.__dict__, "buffer": self.buffer.state_dict(), "seed": self.seed,
                 "epsilon": self.epsilon, "explore_interactions": self.explore_interactions,
-                "latent_updates": self.latent_updates, "interactions": self.interactions_done}
+                "latent_updates": self.latent_updates, "replay": self.replay,
+                "interactions": self.interactions_done}
 
 
 def concat_windows(a: Windows, b: Windows) -> Windows:
@@ -310,7 +321,7 @@ def adapt(agent: Agent, partner: str, method: str, interactions: int = 500, seed
         out: if given, :meth:`AdaptResult.save` writes the results there.
         env_kwargs: partners of your own, or other environment overrides.
         **transfer_options: ``bank_size``, ``epsilon``, ``explore_interactions``,
-            ``latent_updates`` of :class:`Transfer` (transfer only).
+            ``latent_updates``, ``replay`` of :class:`Transfer` (transfer only).
     """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; accepted: {', '.join(METHODS)}")
@@ -386,6 +397,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--epsilon", type=float, default=0.3, help="transfer: initial exploration probability")
     parser.add_argument("--explore-interactions", type=int, default=50,
                         help="transfer: interactions over which epsilon decays to 0")
+    parser.add_argument("--replay", type=float, default=0.0,
+                        help="transfer: fraction of each encoder/decoder batch replayed from the original partners")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -398,7 +411,8 @@ def cmd_adapt(args: argparse.Namespace) -> int:
     run_dir = run if run.is_dir() else run.parent
     out = Path(args.out) if args.out else run_dir / f"adapt-{args.partner}-{args.method}-s{args.seed}"
     options = ({"bank_size": args.bank_size, "epsilon": args.epsilon,
-                "explore_interactions": args.explore_interactions} if args.method == "transfer" else {})
+                "explore_interactions": args.explore_interactions, "replay": args.replay}
+               if args.method == "transfer" else {})
     print(f"adapting {agent.algorithm} on {agent.env_name} to partner {args.partner} by {args.method}: "
           f"{args.interactions} interactions, into {out}")
     result = adapt(agent, args.partner, args.method, interactions=args.interactions, seed=args.seed, out=out,
