@@ -62,6 +62,20 @@ from rili.io import atomic_torch_save, atomic_write_text
 METHODS = ("transfer", "scratch", "resume")
 
 
+def decaying_epsilon(epsilon: float, explore_interactions: int, i: int) -> float:
+    """Exploration probability at interaction ``i`` (0-based): ``epsilon`` falling linearly to 0
+    at ``explore_interactions`` (0: never explore)."""
+    if explore_interactions == 0:
+        return 0.0
+    return epsilon * max(0.0, 1.0 - i / explore_interactions)
+
+
+@torch.no_grad()
+def bank_scores(decoder: torch.nn.Module, inputs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+    """The decoder's predicted total reward of every bank trajectory (``inputs``, (d, F)) under z: (d,)."""
+    return decoder(inputs, z.to(inputs.device).expand(len(inputs), -1)).sum(-1)
+
+
 # ------------------------------------------------------------------ the bank
 @dataclass
 class TrajectoryBank:
@@ -165,15 +179,11 @@ class Transfer:
 
     def epsilon_at(self, i: int) -> float:
         """Exploration probability at interaction ``i`` (0-based)."""
-        if self.explore_interactions == 0:
-            return 0.0
-        return self.epsilon * max(0.0, 1.0 - i / self.explore_interactions)
+        return decaying_epsilon(self.epsilon, self.explore_interactions, i)
 
-    @torch.no_grad()
     def scores(self, z: torch.Tensor) -> torch.Tensor:
         """The decoder's predicted total reward of every bank trajectory under z: (d,)."""
-        zs = z.to(self.agent.device).expand(len(self.bank), -1)
-        return self.agent.decoder(self._bank_inputs, zs).sum(-1)
+        return bank_scores(self.agent.decoder, self._bank_inputs, z)
 
     def interact(self) -> dict[str, Any]:
         """One interaction with the new partner, then the encoder/decoder updates.

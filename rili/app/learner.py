@@ -40,7 +40,7 @@ import torch
 
 from rili.agents.agent import Agent
 from rili.agents.buffer import InteractionBuffer
-from rili.agents.transfer import TrajectoryBank, build_bank
+from rili.agents.transfer import TrajectoryBank, bank_scores, build_bank, decaying_epsilon
 from rili.app import CONDITIONS
 from rili.envs.tower import BLOCK_NAMES, DEFAULT_TARGET, N_BLOCKS, TowerEnv, check_permutation
 
@@ -233,15 +233,11 @@ class TransferLearner(Learner):
 
     def epsilon_at(self, i: int) -> float:
         """Exploration probability at interaction ``i`` (0-based), decaying linearly as in ``Transfer``."""
-        if self.explore_interactions == 0:
-            return 0.0
-        return self.epsilon * max(0.0, 1.0 - i / self.explore_interactions)
+        return decaying_epsilon(self.epsilon, self.explore_interactions, i)
 
-    @torch.no_grad()
     def scores(self, z: torch.Tensor) -> torch.Tensor:
         """The decoder's predicted total reward of every bank trajectory under z: (d,)."""
-        inputs = self.bank.inputs.to(self.agent.device)
-        return self.agent.decoder(inputs, z.to(self.agent.device).expand(len(self.bank), -1)).sum(-1)
+        return bank_scores(self.agent.decoder, self.bank.inputs.to(self.agent.device), z)
 
     def _history(self) -> torch.Tensor:
         return self.buffer.recent_history(self.agent.config.history)
