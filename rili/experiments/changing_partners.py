@@ -177,6 +177,10 @@ def analyse(frame: pd.DataFrame, bound: pd.DataFrame | None = None) -> str:
             comparisons = stats.pairwise_paired(sub, "cost", "slot", "method", order=methods)
             posthoc_text.append(f"**{dyn}** — paired t-tests over slots, Holm-corrected:\n\n"
                                 + stats.posthoc_markdown([_relabel(c) for c in comparisons], unit="cost") + "\n")
+            if seeds >= 3:
+                by_seed = stats.pairwise_paired(per_seed, "cost", "seed", "method", order=methods)
+                posthoc_text.append(f"**{dyn}** — paired t-tests over seed means, Holm-corrected:\n\n"
+                                    + stats.posthoc_markdown([_relabel(c) for c in by_seed], unit="cost") + "\n")
         out.append(stats.anova_markdown(anovas) + "\n")
         out += posthoc_text
     return "\n".join(out)
