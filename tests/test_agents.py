@@ -265,3 +265,16 @@ def test_user_defined_partner_trains_and_saves(tmp_path):
     agent.save(tmp_path / "ck.pt")
     loaded = Agent.load(tmp_path / "ck.pt", partners={"mine": half_turn})
     assert list(loaded.evaluate(interactions=2)) == ["mine"]
+
+
+def test_files_written_atomically_get_the_usual_mode(tmp_path):
+    import os
+    import stat
+
+    from rili.io import atomic_write_text
+
+    path = atomic_write_text(tmp_path / "result.csv", "a,b\n")
+    mask = os.umask(0)
+    os.umask(mask)
+    assert stat.S_IMODE(os.stat(path).st_mode) == 0o666 & ~mask
+    assert path.read_text() == "a,b\n" and not list(tmp_path.glob(".*.tmp"))
