@@ -81,13 +81,34 @@ MEMORY_INTERACTIONS = 30_000
 
 
 # ------------------------------------------------------------------ helpers
+def baseline_agent_class(ref: str):
+    """``Agent`` as it was at git revision ``ref``: that revision's ``rili/agents`` package,
+    loaded beside today's as ``_baseline_agents`` (the environments are today's), so its updates
+    can be timed interleaved with today's, in one process under the same load."""
+    import tempfile
+
+    root = Path(ROOT)
+    names = subprocess.run(["git", "-C", str(root), "ls-tree", "--name-only", f"{ref}:rili/agents"],
+                           capture_output=True, text=True, check=True).stdout.split()
+    folder = Path(tempfile.mkdtemp(prefix="rili-baseline-")) / "_baseline_agents"
+    folder.mkdir()
+    for name in names:
+        if name.endswith(".py"):
+            text = subprocess.run(["git", "-C", str(root), "show", f"{ref}:rili/agents/{name}"],
+                                  capture_output=True, text=True, check=True).stdout
+            (folder / name).write_text(text.replace("rili.agents.", "_baseline_agents.")
+                                       .replace("from rili.agents import", "from _baseline_agents import"))
+    sys.path.insert(0, str(folder.parent))
+    return importlib.import_module("_baseline_agents.agent").Agent
+
+
 def median(values):
     return float(statistics.median(values))
 
 
-def make_agent(algorithm: str, env: str = "circle", **overrides) -> Agent:
+def make_agent(algorithm: str, env: str = "circle", cls=None, **overrides) -> Agent:
     """An agent at the paper's defaults whose buffer can be sampled, its first updates done."""
-    agent = Agent(env, algorithm, seed=0, **overrides)
+    agent = (cls or Agent)(env, algorithm, seed=0, **overrides)
     agent.learn(agent.config.warmup + 2, progress=False)
     return agent
 
@@ -164,8 +185,11 @@ def replay_seconds(replay: list, n: int = 5) -> float:
 
 
 # ------------------------------------------------------------------ parts
-def bench_updates(repeats: int, per_repeat: int) -> dict:
+def bench_updates(repeats: int, per_repeat: int, baseline: str | None = None) -> dict:
     agents = {name: make_agent(name) for name in ("rili", "sac", "lili")}
+    if baseline:  # the same agents at an older revision, timed in the same repeats
+        old = baseline_agent_class(baseline)
+        agents.update({f"{name}@{baseline[:7]}": make_agent(name, cls=old) for name in ("rili", "sac", "lili")})
     for agent in agents.values():  # warm caches and the allocator
         time_updates(agent, 10)
     flops = {name: update_flops(agent) for name, agent in agents.items()}
@@ -194,17 +218,24 @@ def bench_updates(repeats: int, per_repeat: int) -> dict:
             "gflop_per_update": flops[name] / 1e9,
             "floor_ms": median(floor_samples[name]) * 1e3,
             "ratio_to_floor": median(ratios),
-            "ratio_to_floor_best": min(samples[name]) / min(floor_samples[name]),
+            "ratio_to_floor_min": min(ratios),
             "matmul_replay_ms": median(replay_samples[name]) * 1e3,
             "ratio_to_matmul_replay": median(replay_ratios),
             "matmuls_per_update": len(replays[name]),
         }
+    if baseline:
+        for name in ("rili", "sac", "lili"):
+            before = f"{name}@{baseline[:7]}"
+            out["algorithms"][name]["over_baseline"] = median(
+                [t / b for t, b in zip(samples[name], samples[before])])
+            out["algorithms"][before]["over_baseline"] = 1.0
     return out
 
 
 def bench_loop(repeats: int) -> dict:
-    """Each repeat: one interaction of ``Agent.learn`` (its updates included), then as many
-    updates alone; the ratio of the two, back to back, is what the loop adds to its updates."""
+    """``Agent.learn`` one interaction at a time, its ``_update`` calls timed inside it: the ratio
+    of the whole interaction's time to the time of its own updates (measured in the same
+    interval, so load from other processes hits both) is what the loop adds to its updates."""
     out = {}
     for env, module in LOOP_ENVS.items():
         try:
@@ -213,27 +244,44 @@ def bench_loop(repeats: int) -> dict:
         except ImportError as exc:  # an environment whose module (or its simulator) is missing
             out[env] = {"skipped": str(exc)}
             continue
-        per_interaction = agent.config.updates_per_step * agent.horizon
-        n = max(1, int(round(per_interaction)))
+        inside = [0.0]
+        update = agent._update
+
+        def timed_update():
+            start = time.perf_counter()
+            stats = update()
+            inside[0] += time.perf_counter() - start
+            return stats
+
+        agent._update = timed_update
         loop, updates, ratios = [], [], []
         agent.learn(1, progress=False)
         for _ in range(repeats):
+            inside[0] = 0.0
             start = time.perf_counter()
             agent.learn(1, progress=False)
             t_loop = time.perf_counter() - start
-            t_updates = time_updates(agent, n) * per_interaction
             loop.append(t_loop)
-            updates.append(t_updates)
-            ratios.append(t_loop / t_updates)
+            updates.append(inside[0])
+            ratios.append(t_loop / inside[0])
         out[env] = {"interactions_per_s": 1.0 / median(loop), "loop_ms_per_interaction": median(loop) * 1e3,
                     "updates_ms_per_interaction": median(updates) * 1e3, "loop_over_updates": median(ratios),
-                    "updates_per_interaction": per_interaction}
+                    "updates_per_interaction": agent.config.updates_per_step * agent.horizon}
     return out
 
 
 def _rss_mb() -> float:
     with open("/proc/self/statm") as f:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def _peak_rss_mb() -> float:
+    """This process's peak RSS (VmHWM: unlike getrusage's ru_maxrss, not inherited from the parent)."""
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
 def memory_child(env: str) -> dict:
@@ -260,7 +308,7 @@ def memory_child(env: str) -> dict:
     tensor_mb = sum(v.numel() * v.element_size() for v in vars(buf).values() if isinstance(v, torch.Tensor)) / 2**20
     return {"env": env, "interactions": len(buf), "rss_before_agent_mb": before, "rss_after_mb": _rss_mb(),
             "agent_and_buffer_mb": _rss_mb() - before, "buffer_tensors_mb": tensor_mb,
-            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+            "peak_rss_mb": _peak_rss_mb()}
 
 
 def bench_memory(threads: int) -> dict:
@@ -285,12 +333,14 @@ def table(result: dict) -> str:
              f"(OpenMP wait {result.get('omp_wait_policy', '?')}), "
              f"{result['cpus']} CPUs, load average {result['load_before']:.1f} -> {result['load_after']:.1f}",
              f"dense 500x256x256 matmul: {result['updates']['matmul_gflops']:.0f} GFLOP/s", "",
-             "update (Circle, paper sizes)  ms/update  (min)  GFLOP  floor ms  ours/floor  (best)  matmul-replay ms  ours/replay"]
+             "update (Circle, paper sizes)  ms/update  (min)  GFLOP  floor ms  ours/floor  (min)  "
+             "matmul-replay ms  ours/replay  vs baseline"]
     for name, r in result["updates"]["algorithms"].items():
         lines.append(f"  {name:<28}{r['update_ms']:9.2f}{r['update_ms_min']:7.2f}{r['gflop_per_update']:7.3f}"
-                     f"{r['floor_ms']:10.2f}{r['ratio_to_floor']:12.2f}{r.get('ratio_to_floor_best', float('nan')):8.2f}"
+                     f"{r['floor_ms']:10.2f}{r['ratio_to_floor']:12.2f}{r['ratio_to_floor_min']:7.2f}"
                      f"{r['matmul_replay_ms']:18.2f}"
-                     f"{r['ratio_to_matmul_replay']:13.2f}")
+                     f"{r['ratio_to_matmul_replay']:13.2f}"
+                     + (f"{r['over_baseline']:13.2f}" if "over_baseline" in r else ""))
     lines += ["", "training loop (RILI)    interactions/s  loop ms/int  updates ms/int  loop/updates"]
     for env, r in result["loop"].items():
         if "skipped" in r:
@@ -319,17 +369,20 @@ def main(argv=None) -> dict:
     parser.add_argument("--omp-wait-policy", choices=["passive", "active", "PASSIVE", "ACTIVE"],
                         help="OpenMP wait policy (default passive, or $OMP_WAIT_POLICY)")
     parser.add_argument("--root", help="measure the rili of this checkout (default: this file's)")
+    parser.add_argument("--baseline", metavar="GIT_REV",
+                        help="also time the updates of rili/agents at this revision, interleaved (before/after)")
     parser.add_argument("--memory-child", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     if args.memory_child:
         print(json.dumps(memory_child(args.memory_child)))
         return {}
-    repeats, per_repeat, loop_repeats = (3, 5, 3) if args.quick else (11, 20, 15)
+    repeats, per_repeat, loop_repeats = (3, 5, 3) if args.quick else (21, 10, 15)
     result = {"torch": torch.__version__, "threads": torch.get_num_threads(), "cpus": os.cpu_count(),
               "omp_wait_policy": os.environ["OMP_WAIT_POLICY"].lower(), "root": ROOT,
               "machine": platform.processor() or platform.machine(), "load_before": os.getloadavg()[0]}
-    result["updates"] = bench_updates(repeats, per_repeat)
+    result["updates"] = bench_updates(repeats, per_repeat, args.baseline)
+    result["baseline"] = args.baseline
     result["loop"] = bench_loop(loop_repeats)
     result["memory"] = {} if args.no_memory else bench_memory(args.threads)
     result["load_after"] = os.getloadavg()[0]
