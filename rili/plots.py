@@ -9,6 +9,8 @@ from typing import Mapping
 
 import numpy as np
 
+from rili.io import atomic_write
+
 
 def read_costs(progress_csv: str | os.PathLike) -> np.ndarray:
     """The per-interaction cost column of a run's ``progress.csv``."""
@@ -24,8 +26,10 @@ def running_mean(x: np.ndarray, window: int) -> np.ndarray:
 
 
 def plot_training(curves: Mapping[str, np.ndarray], out: str | os.PathLike, title: str = "",
-                  window: int = 50, reference: Mapping[str, float] | None = None) -> Path:
-    """Cost per interaction (running mean over ``window``) for each named curve; PNG (and PDF)."""
+                  window: int = 50, reference: Mapping[str, float] | None = None,
+                  xlabel: str = "interaction", ylabel: str = "cost per interaction") -> Path:
+    """A value per interaction (faint) and its running mean over ``window`` for each named curve;
+    PNG (and PDF beside it), written atomically."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -40,17 +44,17 @@ def plot_training(curves: Mapping[str, np.ndarray], out: str | os.PathLike, titl
     for name, value in (reference or {}).items():
         ax.axhline(value, ls="--", lw=1, color="gray")
         ax.annotate(name, (0, value), xytext=(4, 3), textcoords="offset points", fontsize=8, color="gray")
-    ax.set_xlabel("interaction")
-    ax.set_ylabel("cost per interaction")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
     if title:
         ax.set_title(title)
     ax.legend(frameon=False)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    if out.suffix == ".png":
-        fig.savefig(out.with_suffix(".pdf"))
+    fmt = out.suffix.lstrip(".") or "png"
+    atomic_write(out, lambda f: fig.savefig(f, format=fmt))
+    if fmt == "png":
+        atomic_write(out.with_suffix(".pdf"), lambda f: fig.savefig(f, format="pdf"))
     plt.close(fig)
     return out

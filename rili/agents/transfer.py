@@ -368,30 +368,11 @@ def adapt(agent: Agent, partner: str, method: str, interactions: int = 500, seed
 
 
 def plot_rewards(rewards: np.ndarray, out: str | os.PathLike, title: str = "", window: int = 20) -> Path:
-    """Reward per interaction (faint) and its running mean over ``window``; PNG."""
-    import matplotlib
+    """Reward per interaction (faint) and its running mean over ``window``; PNG (and PDF)."""
+    from rili.plots import plot_training
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from rili.io import atomic_write
-    from rili.plots import running_mean
-
-    rewards = np.asarray(rewards, dtype=float)
-    x = np.arange(1, len(rewards) + 1)
-    fig, ax = plt.subplots(figsize=(6.4, 3.8), dpi=120)
-    ax.plot(x, rewards, alpha=0.25, lw=0.7, color="C0")
-    ax.plot(x, running_mean(rewards, window), lw=1.8, color="C0", label=f"running mean ({window})")
-    ax.set_xlabel("interaction with the new partner")
-    ax.set_ylabel("reward per interaction")
-    if title:
-        ax.set_title(title)
-    ax.legend(frameon=False)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    path = atomic_write(out, lambda f: fig.savefig(f, format="png"))
-    plt.close(fig)
-    return path
+    return plot_training({f"running mean ({window})": rewards}, out, title=title, window=window,
+                         xlabel="interaction with the new partner", ylabel="reward per interaction")
 
 
 # ---------------------------------------------------------------------- CLI
