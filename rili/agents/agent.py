@@ -238,19 +238,49 @@ class Agent:
         b = next_obs.shape[0]
         return torch.cat([next_obs.reshape(b, -1), actions.reshape(b, -1)], dim=-1)
 
+    def latent_loss(self, window: torch.Tensor, next_obs: torch.Tensor, actions: torch.Tensor,
+                    rewards: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Equation 1: the decoder's squared error on an interaction's (scaled) rewards under z^n.
+
+        Returns the loss, z^n and z^{n+1} (the latter without a graph: a bootstrap target)."""
+        z, z_next = self.encoder.pair(window)  # z^n, and z^{n+1} (no gradient: a target)
+        return F.mse_loss(self.decoder(self.decoder_input(next_obs, actions), z), rewards), z, z_next
+
     def latent_update(self, w: Windows) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """One Adam step of Equation 1 on the encoder and decoder from windows ``w``.
 
         Returns z of interactions n and n + 1 (detached) and the loss; RILI-Transfer calls this alone.
         """
         dev = self.device
-        z, z_next = self.encoder.pair(w.window.to(dev))  # z^n, and z^{n+1} (no gradient: a target)
-        trajectory = self.decoder_input(w.next_obs.to(dev), w.actions.to(dev))
-        latent_loss = F.mse_loss(self.decoder(trajectory, z), w.rewards.to(dev) * self.config.reward_scale)
+        latent_loss, z, z_next = self.latent_loss(w.window.to(dev), w.next_obs.to(dev), w.actions.to(dev),
+                                                  w.rewards.to(dev) * self.config.reward_scale)
         self.latent_opt.zero_grad(set_to_none=True)
         latent_loss.backward()
         self.latent_opt.step()
         return z.detach(), z_next.detach(), latent_loss.detach()
+
+    def critic_loss(self, x: torch.Tensor, a: torch.Tensor, x_next: torch.Tensor, rewards: torch.Tensor,
+                    noise_next: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
+        """Equation 2's critic loss over transitions (x, a, r, x'): the squared soft Bellman error of
+        both Q-networks, whose target takes the target critics' minimum at a' ~ pi(x') (drawn with
+        ``noise_next``)."""
+        with torch.no_grad():
+            a_next, logp_next = self.actor.sample(x_next, noise=noise_next)
+            q_next = self.critic_target(x_next, a_next).amin(0)  # the twin critics' minimum
+            target = rewards + self.config.gamma * (q_next - alpha * logp_next)
+        q = self.critic(x, a)  # (2, B * H): both critics in one batched pass
+        return (q - target).square().mean(-1).sum()  # MSE of Q1 plus MSE of Q2
+
+    def actor_loss(self, x: torch.Tensor, noise: torch.Tensor,
+                   alpha: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """SAC's actor loss at a ~ pi(x) (drawn with ``noise``) and the temperature's loss.
+
+        The critic's weights get no gradient here (only the actions do), and the two losses touch
+        disjoint parameters, so one backward pass of their sum serves both."""
+        a_new, logp = self.actor.sample(x, noise=noise)
+        actor_loss = (alpha * logp - self.critic(x, a_new, grad_weights=False).amin(0)).mean()
+        alpha_loss = -(self.log_alpha * (logp.detach() + self.target_entropy)).mean()
+        return actor_loss, alpha_loss
 
     def _update(self) -> dict[str, torch.Tensor]:
         """One gradient update on a batch of windows of k + 1 consecutive interactions."""
@@ -282,27 +312,17 @@ class Agent:
         ], dim=-1).reshape(b * h, -1)
         a = actions.reshape(b * h, -1)
         alpha = self.log_alpha.exp().detach()
-        with torch.no_grad():
-            a_next, logp_next = self.actor.sample(x_next, self.torch_rng)
-            q_next = self.critic_target(x_next, a_next).amin(0)  # the twin critics' minimum
-            target = rewards.reshape(-1) + cfg.gamma * (q_next - alpha * logp_next)
-        q = self.critic(x, a)  # (2, B * H): both critics in one batched pass
-        critic_loss = (q - target).square().mean(-1).sum()  # MSE of Q1 plus MSE of Q2
+        noise_next = torch.randn((b * h, self.act_dim), generator=self.torch_rng, device=dev)
+        critic_loss = self.critic_loss(x, a, x_next, rewards.reshape(-1), noise_next, alpha)
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
         self.critic_opt.step()
 
-        a_new, logp = self.actor.sample(x, self.torch_rng)
-        actor_loss = (alpha * logp - self.critic(x, a_new).amin(0)).mean()
-        # The critic's weights need no gradient here; the temperature's loss shares the backward
-        # pass (its gradient reaches only log_alpha, the actor's only the actor).
-        loss, inputs = actor_loss, list(self.actor.parameters())
-        if cfg.autotune_alpha:
-            loss = loss - (self.log_alpha * (logp.detach() + self.target_entropy)).mean()
-            inputs.append(self.log_alpha)
+        noise = torch.randn((b * h, self.act_dim), generator=self.torch_rng, device=dev)
+        actor_loss, alpha_loss = self.actor_loss(x, noise, alpha)
         self.actor_opt.zero_grad(set_to_none=True)
         self.alpha_opt.zero_grad(set_to_none=True)
-        loss.backward(inputs=inputs)
+        (actor_loss + alpha_loss if cfg.autotune_alpha else actor_loss).backward()
         self.actor_opt.step()
         if cfg.autotune_alpha:
             self.alpha_opt.step()

@@ -113,10 +113,13 @@ class Actor(nn.Module):
         mean, log_std = h.chunk(2, dim=-1)
         return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
 
-    def sample(self, x: torch.Tensor, generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        """A reparameterised action and its log-probability (B,)."""
+    def sample(self, x: torch.Tensor, generator: torch.Generator | None = None,
+               noise: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """A reparameterised action and its log-probability (B,); ``noise`` (B, act), the standard
+        normal draw, is taken from ``generator`` unless given."""
         mean, log_std = self(x)
-        noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
+        if noise is None:
+            noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
         u = torch.addcmul(mean, log_std.exp(), noise)  # mean + std * noise
         # log N(u; mean, std) - log |d tanh(u)/du| - log |scale|, summed over action dims, with
         # (u - mean) / std = noise and log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2u)):
@@ -148,13 +151,16 @@ class TwinCritic(nn.Module):
         self.biases = nn.ParameterList(
             nn.Parameter(torch.stack([net[i].bias.detach() for net in nets]).unsqueeze(1)) for i in range(3))
 
-    def forward(self, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, a: torch.Tensor, grad_weights: bool = True) -> torch.Tensor:
         """Q of both members for a batch (B, in) of inputs and (B, act) of actions: (2, B).
 
+        With ``grad_weights=False`` gradients reach only the inputs (the actor's step).
         (Unpacks as ``q1, q2 = critic(x, a)``.)"""
         xa = torch.cat([x, a], dim=-1)
         h = xa.unsqueeze(0).expand(self.members, *xa.shape)
         (w0, w1, w2), (b0, b1, b2) = self.weights, self.biases
+        if not grad_weights:
+            w0, w1, w2, b0, b1, b2 = (p.detach() for p in (w0, w1, w2, b0, b1, b2))
         h = torch.baddbmm(b0, h, w0).relu_()
         h = torch.baddbmm(b1, h, w1).relu_()
         return torch.baddbmm(b2, h, w2).squeeze(-1)
