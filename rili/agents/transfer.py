@@ -147,11 +147,18 @@ class Transfer:
             (0: the paper's procedure, the new partner's interactions alone; 0.5 is more robust
             at small training budgets, see the module docstring).
         seed: seeds the environment stream, k-means, exploration and batch sampling.
+        bank: a bank built before (:func:`build_bank`), instead of building one of ``bank_size``.
+        buffer_size: interactions of the new partner kept (default: the agent's ``buffer_size``).
+
+    :meth:`interact` is one whole interaction with a simulated partner. Where the partner's
+    response comes from elsewhere (a person in the app), its two halves are called around it:
+    :meth:`choose` the bank trajectory under the predicted z, then :meth:`observe` the finished
+    interaction.
     """
 
     def __init__(self, agent: Agent, env: PartnerEnv, bank_size: int = 40, epsilon: float = 0.3,
                  explore_interactions: int = 50, latent_updates: int | None = None, replay: float = 0.0,
-                 seed: int = 0) -> None:
+                 seed: int = 0, bank: TrajectoryBank | None = None, buffer_size: int | None = None) -> None:
         if agent.config.latent != "learned":
             raise ValueError(f"transfer needs a learned latent (rili, lili or sili); {agent.algorithm!r} has none")
         if not 0.0 <= epsilon <= 1.0:
@@ -169,12 +176,11 @@ class Transfer:
             raise ValueError(f"replay must lie in [0, 1), got {replay}")
         self.replay = float(replay)
         self.rng = np.random.default_rng(self.seed)
-        self.bank = build_bank(agent.buffer, bank_size, seed=self.seed)
-        self._bank_inputs = self.bank.inputs.to(agent.device)
+        self.bank = build_bank(agent.buffer, bank_size, seed=self.seed) if bank is None else bank
         # The new partner's interactions, a stream of their own (the encoder's history never mixes
         # partners); replayed windows are drawn from the agent's buffer of the original partners.
-        self.buffer = InteractionBuffer(cfg.buffer_size, agent.horizon, agent.obs_dim, agent.act_dim,
-                                        env.strategy_dim, cfg.reward_scale)
+        self.buffer = InteractionBuffer(cfg.buffer_size if buffer_size is None else buffer_size, agent.horizon,
+                                        agent.obs_dim, agent.act_dim, env.strategy_dim, cfg.reward_scale)
         self.interactions_done = 0
 
     def epsilon_at(self, i: int) -> float:
@@ -183,7 +189,36 @@ class Transfer:
 
     def scores(self, z: torch.Tensor) -> torch.Tensor:
         """The decoder's predicted total reward of every bank trajectory under z: (d,)."""
-        return bank_scores(self.agent.decoder, self._bank_inputs, z)
+        return bank_scores(self.agent.decoder, self.bank.inputs.to(self.agent.device), z)
+
+    def latent(self, info: dict) -> torch.Tensor:
+        """z for the next interaction, from the new partner's last k interactions."""
+        return self.agent.latent(self.buffer.recent_history(self.agent.config.history), info)
+
+    def choose(self, z: torch.Tensor) -> tuple[int, bool, torch.Tensor]:
+        """The bank row to execute under z: the decoder's best, or with probability epsilon_i one
+        drawn uniformly. Returns the row, whether it was drawn, and the scores."""
+        scores = self.scores(z)
+        explored = bool(self.rng.random() < self.epsilon_at(self.interactions_done))
+        choice = int(self.rng.integers(len(self.bank))) if explored else int(torch.argmax(scores))
+        return choice, explored, scores
+
+    def observe(self, step: dict[str, Any], info: dict) -> float:
+        """Store a finished interaction with the new partner (:meth:`Agent.run_interaction`'s
+        arrays and the ``info`` it began with), then take the Equation 1 steps; their mean loss."""
+        self.buffer.add(step["obs"], step["next_obs"], step["actions"], step["rewards"], info["strategy"],
+                        info["partner"])
+        self.interactions_done += 1
+        losses = []
+        if self.buffer.can_sample():
+            agent, cfg = self.agent, self.agent.config
+            old = int(round(self.replay * cfg.batch_size)) if agent.buffer.can_sample() else 0
+            for _ in range(self.latent_updates):
+                windows = self.buffer.sample(cfg.batch_size - old, cfg.history, self.rng)
+                if old:
+                    windows = concat_windows(windows, agent.buffer.sample(old, cfg.history, self.rng))
+                losses.append(float(agent.latent_update(windows)[2]))
+        return float(np.mean(losses)) if losses else float("nan")
 
     def interact(self) -> dict[str, Any]:
         """One interaction with the new partner, then the encoder/decoder updates.
@@ -191,34 +226,19 @@ class Transfer:
         Returns its ``reward`` (total), ``choice`` (bank row), ``explored``, the ``scores``
         and ``z`` it was chosen with, the executed ``actions``, ``partner`` and ``decoder_loss``.
         """
-        agent = self.agent
         if self.interactions_done == 0:
             obs, info = self.env.reset(seed=self.seed)
             self.buffer.start_stream()
         else:
             obs, info = self.env.reset()
-        z = agent.latent(self.buffer.recent_history(agent.config.history), info)
-        scores = self.scores(z)
-        explored = bool(self.rng.random() < self.epsilon_at(self.interactions_done))
-        choice = int(self.rng.integers(len(self.bank))) if explored else int(torch.argmax(scores))
+        z = self.latent(info)
+        choice, explored, scores = self.choose(z)
         plan = self.bank.actions[choice].numpy().astype(np.float64)
-        step = agent.run_interaction(self.env, obs, z, policy=lambda _obs, t: plan[t])
-        self.buffer.add(step["obs"], step["next_obs"], step["actions"], step["rewards"], info["strategy"],
-                        info["partner"])
-        self.interactions_done += 1
-
-        losses = []
-        if self.buffer.can_sample():
-            cfg = agent.config
-            old = int(round(self.replay * cfg.batch_size)) if agent.buffer.can_sample() else 0
-            for _ in range(self.latent_updates):
-                windows = self.buffer.sample(cfg.batch_size - old, cfg.history, self.rng)
-                if old:
-                    windows = concat_windows(windows, agent.buffer.sample(old, cfg.history, self.rng))
-                losses.append(float(agent.latent_update(windows)[2]))
+        step = self.agent.run_interaction(self.env, obs, z, policy=lambda _obs, t: plan[t])
+        decoder_loss = self.observe(step, info)
         return {"reward": float(step["rewards"].sum()), "choice": choice, "explored": explored,
                 "scores": scores.cpu(), "z": z.cpu(), "actions": step["actions"], "partner": info["partner"],
-                "decoder_loss": float(np.mean(losses)) if losses else float("nan")}
+                "decoder_loss": decoder_loss}
 
     def learn(self, interactions: int, progress: bool = True,
               callback: Callable[["Transfer", dict], None] | None = None) -> list[dict[str, Any]]:

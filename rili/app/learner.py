@@ -11,11 +11,10 @@ the tower between the robot arranging the blocks and the robot seeing the reward
 
 The conditions (``CONDITIONS``):
 
-- ``transfer`` — RILI-Transfer on the shipped RILI model, step for step as
-  :class:`rili.agents.transfer.Transfer` does it: a k-means bank of trajectories from the
-  training buffer, the decoder's predicted reward under the predicted z picks one (epsilon
-  greedy early on), the policy stays frozen, and the encoder and decoder take Equation 1 steps
-  on the person's interactions only.
+- ``transfer`` — RILI-Transfer on the shipped RILI model (:class:`rili.agents.transfer.Transfer`
+  itself): a k-means bank of trajectories from the training buffer, the decoder's predicted
+  reward under the predicted z picks one (epsilon greedy early on), the policy stays frozen,
+  and the encoder and decoder take Equation 1 steps on the person's interactions only.
 - ``sili`` / ``rili`` — the trained SILI / RILI agent keeps learning as it trained: it acts by
   sampling its policy under the predicted z and takes its usual update (encoder, decoder and
   SAC) after every interaction, on its training buffer plus the person's interactions.
@@ -39,8 +38,7 @@ import numpy as np
 import torch
 
 from rili.agents.agent import Agent
-from rili.agents.buffer import InteractionBuffer
-from rili.agents.transfer import TrajectoryBank, bank_scores, build_bank, decaying_epsilon
+from rili.agents.transfer import Transfer, TrajectoryBank, build_bank
 from rili.app import CONDITIONS
 from rili.envs.tower import BLOCK_NAMES, DEFAULT_TARGET, N_BLOCKS, TowerEnv, check_permutation
 
@@ -205,13 +203,11 @@ class Learner:
 
 
 class TransferLearner(Learner):
-    """RILI-Transfer facing a person: :class:`rili.agents.transfer.Transfer` split into propose/observe.
-
-    The same steps in the same order (so with a simulated person it reproduces ``Transfer``'s
-    rewards exactly; ``tests/test_app.py`` checks that): z from the person's last k
-    interactions, the decoder scores every bank trajectory, epsilon-greedy choice, the chosen
-    trajectory's actions executed open loop, then ``latent_updates`` Equation 1 steps on
-    windows of the person's interactions. The policy is never used or changed.
+    """RILI-Transfer facing a person: :class:`rili.agents.transfer.Transfer`, its
+    :meth:`~rili.agents.transfer.Transfer.choose` before the person builds and its
+    :meth:`~rili.agents.transfer.Transfer.observe` after (so with a simulated person it
+    reproduces ``Transfer``'s rewards exactly; ``tests/test_app.py`` checks that). The policy is
+    never used or changed.
     """
 
     condition = "transfer"
@@ -219,62 +215,44 @@ class TransferLearner(Learner):
     def __init__(self, agent: Agent, bank: TrajectoryBank, seed: int = 0, epsilon: float = EPSILON,
                  explore_interactions: int = EXPLORE_INTERACTIONS, latent_updates: int | None = None) -> None:
         super().__init__(agent)
-        if agent.config.latent != "learned":
-            raise ValueError(f"RILI-Transfer needs a learned latent; {agent.algorithm!r} has none")
-        cfg = agent.config
-        self.bank = bank
-        self.epsilon, self.explore_interactions = float(epsilon), int(explore_interactions)
-        self.latent_updates = (int(round(cfg.updates_per_step * agent.horizon)) if latent_updates is None
-                               else int(latent_updates))
-        self.rng = np.random.default_rng(seed)
-        self.buffer = InteractionBuffer(min(cfg.buffer_size, PERSON_BUFFER), agent.horizon, agent.obs_dim,
-                                        agent.act_dim, self.env.strategy_dim, cfg.reward_scale)
-        self.buffer.start_stream()
+        self.transfer = Transfer(agent, self.env, epsilon=epsilon, explore_interactions=explore_interactions,
+                                 latent_updates=latent_updates, seed=seed, bank=bank,
+                                 buffer_size=min(agent.config.buffer_size, PERSON_BUFFER))
 
-    def epsilon_at(self, i: int) -> float:
-        """Exploration probability at interaction ``i`` (0-based), decaying linearly as in ``Transfer``."""
-        return decaying_epsilon(self.epsilon, self.explore_interactions, i)
-
-    def scores(self, z: torch.Tensor) -> torch.Tensor:
-        """The decoder's predicted total reward of every bank trajectory under z: (d,)."""
-        return bank_scores(self.agent.decoder, self.bank.inputs.to(self.agent.device), z)
+    @property
+    def bank(self) -> TrajectoryBank:
+        return self.transfer.bank
 
     def _history(self) -> torch.Tensor:
-        return self.buffer.recent_history(self.agent.config.history)
+        return self.transfer.buffer.recent_history(self.agent.config.history)
 
     def _propose(self, obs, z):
-        scores = self.scores(z)
-        explored = bool(self.rng.random() < self.epsilon_at(self.interactions_done))
-        choice = int(self.rng.integers(len(self.bank))) if explored else int(torch.argmax(scores))
+        choice, explored, _ = self.transfer.choose(z)
         return self.bank.actions[choice].numpy().astype(np.float64), choice, explored
 
     def _learn(self, step, info):
-        self.buffer.add(step["obs"], step["next_obs"], step["actions"], step["rewards"], info["strategy"],
-                        info["partner"])
-        if self.buffer.can_sample():
-            cfg = self.agent.config
-            for _ in range(self.latent_updates):
-                self.agent.latent_update(self.buffer.sample(cfg.batch_size, cfg.history, self.rng))
+        self.transfer.observe(step, info)
 
     def _state(self):
-        a = self.agent
+        a, t = self.agent, self.transfer
         return {"encoder": a.encoder.state_dict(), "decoder": a.decoder.state_dict(),
-                "latent_opt": a.latent_opt.state_dict(), "buffer": self.buffer.state_dict(),
-                "rng": self.rng.bit_generator.state, "bank": dict(self.bank.__dict__),
-                "settings": {"epsilon": self.epsilon, "explore_interactions": self.explore_interactions,
-                             "latent_updates": self.latent_updates}}
+                "latent_opt": a.latent_opt.state_dict(), "buffer": t.buffer.state_dict(),
+                "rng": t.rng.bit_generator.state, "bank": dict(t.bank.__dict__),
+                "settings": {"epsilon": t.epsilon, "explore_interactions": t.explore_interactions,
+                             "latent_updates": t.latent_updates}}
 
     def _load_state(self, state):
-        a = self.agent
+        a, t = self.agent, self.transfer
         a.encoder.load_state_dict(state["encoder"])
         a.decoder.load_state_dict(state["decoder"])
         a.latent_opt.load_state_dict(state["latent_opt"])
-        self.buffer.load_state_dict(state["buffer"])
-        self.rng.bit_generator.state = state["rng"]
-        self.bank = TrajectoryBank(**state["bank"])  # the bank the session began with, whatever k-means says now
+        t.buffer.load_state_dict(state["buffer"])
+        t.rng.bit_generator.state = state["rng"]
+        t.bank = TrajectoryBank(**state["bank"])  # the bank the session began with, whatever k-means says now
         settings = state["settings"]
-        self.epsilon, self.explore_interactions = settings["epsilon"], settings["explore_interactions"]
-        self.latent_updates = settings["latent_updates"]
+        t.epsilon, t.explore_interactions = settings["epsilon"], settings["explore_interactions"]
+        t.latent_updates = settings["latent_updates"]
+        t.interactions_done = state["interactions"]
 
 
 class AgentLearner(Learner):
