@@ -23,9 +23,11 @@ Timings on a shared 2-core machine are noisy: every figure is a median over repe
 ratio is taken between measurements interleaved in the same repeat, so a burst of load from
 another process hits both sides of it.
 
-OpenMP's wait policy is set before torch starts (``--omp-wait-policy``, default ``passive``
-unless ``OMP_WAIT_POLICY`` is set): with other processes busy on the same two cores, spinning
-(``active``) threads make two-thread updates 10-20 times slower.
+OpenMP's wait policy is set before torch starts (``--omp-wait-policy``; by default it is left as
+the environment has it, which is what rili itself does): on a quiet machine spinning threads
+(``active``, and libgomp's default, which spins before it sleeps) give the fastest two-thread
+updates, ``passive`` ones about 3x slower; with other processes busy on the same two cores it
+is the other way round, spinning makes two-thread updates 10-20 times slower.
 """
 
 from __future__ import annotations
@@ -50,10 +52,12 @@ def _wait_policy(argv: list[str]) -> str:
             return argv[i + 1]
         if arg.startswith("--omp-wait-policy="):
             return arg.split("=", 1)[1]
-    return os.environ.get("OMP_WAIT_POLICY", "passive")
+    return "default"
 
 
-os.environ["OMP_WAIT_POLICY"] = _wait_policy(sys.argv[1:]).upper()
+if _wait_policy(sys.argv[1:]).lower() != "default":
+    os.environ["OMP_WAIT_POLICY"] = _wait_policy(sys.argv[1:]).upper()
+WAIT_POLICY = os.environ.get("OMP_WAIT_POLICY", "unset (libgomp's default)").lower()
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
@@ -78,6 +82,13 @@ MATMUL_OPS = {torch.ops.aten.mm.default, torch.ops.aten.addmm.default, torch.ops
 LOOP_ENVS = {"circle": "rili.envs.circle", "driving": "rili.envs.driving", "robot": "rili.envs.robot",
              "tower": "rili.envs.tower"}
 MEMORY_INTERACTIONS = 30_000
+DEVICE = "cpu"  # --device: where the agents and the dense matmul run
+
+
+def sync() -> None:
+    """Wait for the device's queued work (a no-op on the CPU), so wall-clock times are complete."""
+    if DEVICE.startswith("cuda"):
+        torch.cuda.synchronize()
 
 
 # ------------------------------------------------------------------ helpers
@@ -108,29 +119,33 @@ def median(values):
 
 def make_agent(algorithm: str, env: str = "circle", cls=None, **overrides) -> Agent:
     """An agent at the paper's defaults whose buffer can be sampled, its first updates done."""
-    agent = (cls or Agent)(env, algorithm, seed=0, **overrides)
+    agent = (cls or Agent)(env, algorithm, seed=0, device=DEVICE, **overrides)
     agent.learn(agent.config.warmup + 2, progress=False)
     return agent
 
 
 def time_updates(agent: Agent, n: int) -> float:
     """Seconds per update over ``n`` consecutive updates."""
+    sync()
     start = time.perf_counter()
     for _ in range(n):
         agent._update()
+    sync()
     return (time.perf_counter() - start) / n
 
 
 def dense_matmul_seconds(n: int = 50, m: int = 500, k: int = 256, p: int = 256) -> float:
     """Seconds per dense (m x k) @ (k x p) float32 matmul: the best of 3 timed runs of ``n``."""
-    a, b, out = torch.randn(m, k), torch.randn(k, p), torch.empty(m, p)
+    a, b, out = (torch.randn(*shape, device=DEVICE) for shape in ((m, k), (k, p), (m, p)))
     for _ in range(5):
         torch.mm(a, b, out=out)
     best = float("inf")
     for _ in range(3):
+        sync()
         start = time.perf_counter()
         for _ in range(n):
             torch.mm(a, b, out=out)
+        sync()
         best = min(best, (time.perf_counter() - start) / n)
     return best
 
@@ -170,16 +185,18 @@ def record_matmuls(agent: Agent) -> list:
 def _strided_randn(shape, stride) -> torch.Tensor:
     """A random tensor with exactly this layout (transposed views, expanded dims included)."""
     storage = 1 + sum((n - 1) * st for n, st in zip(shape, stride)) if all(shape) else 0
-    return torch.randn(max(storage, 1)).as_strided(shape, stride)
+    return torch.randn(max(storage, 1), device=DEVICE).as_strided(shape, stride)
 
 
 def replay_seconds(replay: list, n: int = 5) -> float:
     """Seconds to run the recorded matmuls alone, back to back (best of ``n``)."""
     best = float("inf")
     for _ in range(n):
+        sync()
         start = time.perf_counter()
         for func, args, kwargs in replay:
             func(*args, **kwargs)
+        sync()
         best = min(best, time.perf_counter() - start)
     return best
 
@@ -248,8 +265,10 @@ def bench_loop(repeats: int) -> dict:
         update = agent._update
 
         def timed_update():
+            sync()
             start = time.perf_counter()
             stats = update()
+            sync()
             inside[0] += time.perf_counter() - start
             return stats
 
@@ -321,7 +340,7 @@ def bench_memory(threads: int) -> dict:
             continue
         proc = subprocess.run([sys.executable, __file__, "--memory-child", env, "--threads", str(threads),
                                "--root", ROOT,
-                               "--omp-wait-policy", os.environ["OMP_WAIT_POLICY"].lower()],
+                               "--omp-wait-policy", os.environ.get("OMP_WAIT_POLICY", "default").lower()],
                               capture_output=True, text=True, check=True)
         out[env] = json.loads(proc.stdout.strip().splitlines()[-1])
     return out
@@ -329,7 +348,7 @@ def bench_memory(threads: int) -> dict:
 
 # ------------------------------------------------------------------ report
 def table(result: dict) -> str:
-    lines = [f"rili update speed - torch {result['torch']}, {result['threads']} thread(s) "
+    lines = [f"rili update speed - torch {result['torch']} on {result.get('device', 'cpu')}, {result['threads']} thread(s) "
              f"(OpenMP wait {result.get('omp_wait_policy', '?')}), "
              f"{result['cpus']} CPUs, load average {result['load_before']:.1f} -> {result['load_after']:.1f}",
              f"dense 500x256x256 matmul: {result['updates']['matmul_gflops']:.0f} GFLOP/s", "",
@@ -366,20 +385,25 @@ def main(argv=None) -> dict:
     parser.add_argument("--quick", action="store_true", help="fewer repeats (a smoke run, noisier)")
     parser.add_argument("--threads", type=int, default=2, help="torch intra-op threads (default 2)")
     parser.add_argument("--no-memory", action="store_true", help="skip the memory measurement")
-    parser.add_argument("--omp-wait-policy", choices=["passive", "active", "PASSIVE", "ACTIVE"],
-                        help="OpenMP wait policy (default passive, or $OMP_WAIT_POLICY)")
+    parser.add_argument("--device", default="cpu", help="cpu or cuda[:N] (the memory measurement stays on the CPU)")
+    parser.add_argument("--omp-wait-policy", choices=["default", "passive", "active", "PASSIVE", "ACTIVE"],
+                        help="OpenMP wait policy (default: $OMP_WAIT_POLICY as it is, or libgomp's own if unset)")
     parser.add_argument("--root", help="measure the rili of this checkout (default: this file's)")
     parser.add_argument("--baseline", metavar="GIT_REV",
                         help="also time the updates of rili/agents at this revision, interleaved (before/after)")
     parser.add_argument("--memory-child", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    global DEVICE
+    DEVICE = args.device
+    if DEVICE.startswith("cuda") and not torch.cuda.is_available():
+        parser.error(f"--device {DEVICE}: torch sees no CUDA device")
     torch.set_num_threads(args.threads)
     if args.memory_child:
         print(json.dumps(memory_child(args.memory_child)))
         return {}
     repeats, per_repeat, loop_repeats = (3, 5, 3) if args.quick else (21, 10, 15)
-    result = {"torch": torch.__version__, "threads": torch.get_num_threads(), "cpus": os.cpu_count(),
-              "omp_wait_policy": os.environ["OMP_WAIT_POLICY"].lower(), "root": ROOT,
+    result = {"torch": torch.__version__, "device": DEVICE, "threads": torch.get_num_threads(), "cpus": os.cpu_count(),
+              "omp_wait_policy": WAIT_POLICY, "root": ROOT,
               "machine": platform.processor() or platform.machine(), "load_before": os.getloadavg()[0]}
     result["updates"] = bench_updates(repeats, per_repeat, args.baseline)
     result["baseline"] = args.baseline

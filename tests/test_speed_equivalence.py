@@ -203,3 +203,56 @@ def test_cuda_without_a_gpu_is_a_clear_error(tmp_path):
     assert main(["train", "circle", "rili", "--device", "cuda", "--interactions", "1", "--out",
                  str(tmp_path / "run"), "--no-progress"]) != 0
     assert not (tmp_path / "run" / "checkpoint.pt").exists()
+
+
+cuda = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+
+
+@cuda
+@pytest.mark.parametrize("algorithm", ["rili", "sac"])
+def test_cuda_updates_match_the_cpus(algorithm):
+    """The same updates on the same buffer give the same losses on a GPU, up to float noise
+    (the policy's noise is drawn on the CPU on every device)."""
+    cpu = Agent("circle", algorithm, seed=0, **SMALL)
+    cpu.learn(SMALL["warmup"] + 1, progress=False)
+    gpu = Agent("circle", algorithm, seed=0, device="cuda", **SMALL)
+    state = cpu.state_dict()
+    gpu.load_state_dict(state)
+    for _ in range(8):
+        ours, theirs = cpu._update(), gpu._update()
+        for key in ours:
+            torch.testing.assert_close(theirs[key].cpu(), ours[key], rtol=1e-3, atol=1e-4)
+
+
+@cuda
+def test_a_checkpoint_moves_between_cpu_and_cuda(tmp_path):
+    agent = Agent("circle", "rili", seed=0, device="cuda", **SMALL)
+    agent.learn(SMALL["warmup"] + 2, progress=False)
+    on_cpu = Agent.load(agent.save(tmp_path / "gpu.pt"), device="cpu")
+    on_cpu.learn(2, progress=False)
+    back = Agent.load(on_cpu.save(tmp_path / "cpu.pt"), device="cuda")
+    back.learn(2, progress=False)
+    assert back.interactions_done == SMALL["warmup"] + 6
+
+
+@pytest.mark.slow
+def test_the_speed_benchmark_runs_and_reports_every_part(tmp_path):
+    """benchmarks/update_speed.py at its smallest: every part measured, ratios that make sense."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "update_speed.py"
+    out = tmp_path / "speed.json"
+    subprocess.run([sys.executable, str(script), "--quick", "--no-memory", "--threads", "1", "--json", str(out)],
+                   check=True, capture_output=True, text=True, timeout=600)
+    result = json.loads(out.read_text())
+    assert result["updates"]["matmul_gflops"] > 0
+    for name in ("rili", "sac", "lili"):
+        row = result["updates"]["algorithms"][name]
+        assert row["gflop_per_update"] > 0.5  # paper sizes: about 1.1-1.3 GFLOP
+        assert row["ratio_to_floor"] > 1.0 and row["matmuls_per_update"] > 10
+    assert result["updates"]["algorithms"]["rili"]["gflop_per_update"] > result["updates"]["algorithms"]["sac"]["gflop_per_update"]
+    for env in ("circle", "driving", "robot", "tower"):
+        assert result["loop"][env]["loop_over_updates"] >= 1.0

@@ -64,7 +64,9 @@ class Agent:
             torch.set_num_threads(cfg.threads)
         self.device = torch.device(cfg.device)
         self.rng = np.random.default_rng(self.seed)  # batches and random actions
-        self.torch_rng = torch.Generator(self.device).manual_seed(self.seed)  # the policy's noise
+        # The policy's noise, drawn on the CPU whatever the device: the same draws on every device,
+        # and a checkpoint's generator state that loads on any of them.
+        self.torch_rng = torch.Generator().manual_seed(self.seed)
 
         env = self.env
         self.horizon = env.horizon
@@ -312,13 +314,13 @@ class Agent:
         ], dim=-1).reshape(b * h, -1)
         a = actions.reshape(b * h, -1)
         alpha = self.log_alpha.exp().detach()
-        noise_next = torch.randn((b * h, self.act_dim), generator=self.torch_rng, device=dev)
+        noise_next = torch.randn((b * h, self.act_dim), generator=self.torch_rng).to(dev)
         critic_loss = self.critic_loss(x, a, x_next, rewards.reshape(-1), noise_next, alpha)
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
         self.critic_opt.step()
 
-        noise = torch.randn((b * h, self.act_dim), generator=self.torch_rng, device=dev)
+        noise = torch.randn((b * h, self.act_dim), generator=self.torch_rng).to(dev)
         actor_loss, alpha_loss = self.actor_loss(x, noise, alpha)
         self.actor_opt.zero_grad(set_to_none=True)
         self.alpha_opt.zero_grad(set_to_none=True)

@@ -119,7 +119,8 @@ class Actor(nn.Module):
         normal draw, is taken from ``generator`` unless given."""
         mean, log_std = self(x)
         if noise is None:
-            noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
+            noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype,
+                                device=generator.device if generator is not None else mean.device).to(mean.device)
         u = torch.addcmul(mean, log_std.exp(), noise)  # mean + std * noise
         # log N(u; mean, std) - log |d tanh(u)/du| - log |scale|, summed over action dims, with
         # (u - mean) / std = noise and log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2u)):

@@ -269,7 +269,7 @@ class AgentLearner(Learner):
         self.condition = agent.algorithm
         # This person's own random streams: sessions with different seeds explore differently.
         agent.rng = np.random.default_rng(seed)
-        agent.torch_rng = torch.Generator(agent.device).manual_seed(seed)
+        agent.torch_rng = torch.Generator().manual_seed(seed)
         agent.buffer.start_stream()
 
     def _history(self) -> torch.Tensor:
