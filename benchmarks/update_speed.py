@@ -26,7 +26,7 @@ another process hits both sides of it.
 OpenMP's wait policy is set before torch starts (``--omp-wait-policy``; by default it is left as
 the environment has it, which is what rili itself does): on a quiet machine spinning threads
 (``active``, and libgomp's default, which spins before it sleeps) give the fastest two-thread
-updates, ``passive`` ones about 3x slower; with other processes busy on the same two cores it
+updates, ``passive`` ones 2-3x slower; with other processes busy on the same two cores it
 is the other way round, spinning makes two-thread updates 10-20 times slower.
 """
 
