@@ -27,11 +27,11 @@ def pytest_configure(config):
 
 @pytest.fixture(scope="session")
 def circle_rili_dynamics123():
-    """A RILI agent trained briefly on Circle with Dynamics 1-3 (the paper's first experiment):
+    """A RILI agent trained briefly on Circle with Dynamics 1-3 (the paper's first experiment and recipe):
     the starting point of the new-partner tests. 300 interactions with 64-wide SAC networks,
     about 45 s of one core; seeded, so every test that shares it sees the same agent."""
     from rili.agents import Agent
 
-    agent = Agent("circle", "rili", seed=0, hidden=64)
+    agent = Agent("circle", "rili", seed=0, recipe="paper", hidden=64)
     agent.learn(300, progress=False)
     return agent

@@ -241,7 +241,7 @@ def test_changing_partners_end_to_end(smoke_dir):
     assert "partial eta^2" in (out / "stats.md").read_text()
 
     # A rerun trains nothing again: the checkpoints stay as they were.
-    checkpoint = smoke_dir / "runs" / "circle-rili-s0" / "checkpoint.pt"
+    checkpoint = smoke_dir / "runs" / "circle-rili-default-s0" / "checkpoint.pt"
     before = checkpoint.stat().st_mtime_ns
     run_experiment("changing-partners", budget="smoke", out=out)
     assert checkpoint.stat().st_mtime_ns == before
@@ -281,6 +281,44 @@ def test_user_study_end_to_end(smoke_dir):
     assert set(frame["dynamics"]) == {"top-down", "middle-out", "ends-in"}
     assert set(frame["reward"]) <= {0.0, -200.0, -400.0, -600.0, -800.0}
     assert "mixed, participant means of the last 5" in analyse_csv(paths["csv"])
+
+
+@pytest.mark.slow
+def test_learning_curves_end_to_end(smoke_dir):
+    from rili.experiments.learning_curves import marks
+
+    out = smoke_dir / "learning-curves"
+    paths = run_experiment("learning-curves", budget="smoke", out=out, envs=["circle", "tower"],
+                           recipe=["paper", "default"])
+    for name in ("learning-curves.csv", "learning-curves.png", "learning-curves.pdf", "stats.md"):
+        assert (out / name).stat().st_size > 0, name
+    frame = pd.read_csv(paths["csv"])
+    smoke = BUDGETS["smoke"]
+    points = marks(smoke.curve_interactions["circle"], smoke.curve_marks)
+    assert sorted(set(frame["interactions"])) == points
+    methods = set(zip(frame["method"], frame["recipe"]))
+    assert methods == {("rili", "paper"), ("rili", "default"), ("oracle", "default")}
+    assert set(frame[frame["env"] == "tower"]["partner"]) == {"bottom-up", "top-down", "middle-out-a", "middle-out-b"}
+    assert frame[frame["method"] == "oracle"]["latent_r2"].isna().all()
+    assert frame[frame["method"] == "rili"]["latent_r2"].notna().all()
+    assert paths["planner"]["tower"] == 0 and paths["planner"]["circle"] > 0
+    assert "| circle | rili | paper |" in (out / "stats.md").read_text()
+    # A rerun evaluates nothing again.
+    curve = smoke_dir / "runs" / "learning-curves" / "circle-rili-paper-s0" / "curve.json"
+    before = curve.stat().st_mtime_ns
+    run_experiment("learning-curves", budget="smoke", out=out, envs=["circle", "tower"])
+    assert curve.stat().st_mtime_ns == before
+
+
+def test_experiments_refuse_unknown_recipes_and_misplaced_options(tmp_path):
+    with pytest.raises(ValueError, match="unknown recipe 'fast'; accepted: paper, default"):
+        run_experiment("learning-curves", budget="smoke", out=tmp_path, recipe=["fast"])
+    with pytest.raises(ValueError, match="one recipe"):
+        run_experiment("changing-partners", budget="smoke", out=tmp_path, recipe=["paper", "default"])
+    with pytest.raises(ValueError, match="--env is for learning-curves"):
+        run_experiment("changing-partners", budget="smoke", out=tmp_path, envs=["circle"])
+    with pytest.raises(ValueError, match="unknown environment 'chess'"):
+        run_experiment("learning-curves", budget="smoke", out=tmp_path, envs=["chess"])
 
 
 @pytest.mark.slow

@@ -15,15 +15,15 @@ SMALL = dict(hidden=64, threads=1)
 STAND_STILL_COST = 1064  # an agent that never moves (shared/REFERENCE.md)
 
 
-def train_and_evaluate(algorithm: str, interactions: int, seed: int = 0) -> dict:
-    agent = Agent("circle", algorithm, seed=seed, **SMALL)
+def train_and_evaluate(algorithm: str, interactions: int, seed: int = 0, recipe: str = "paper") -> dict:
+    agent = Agent("circle", algorithm, seed=seed, recipe=recipe, **SMALL)
     agent.learn(interactions, progress=False)
     results = agent.evaluate(interactions=60, seed=999)
     return {name: r["mean_cost"] for name, r in results.items()}
 
 
 def test_rili_influences_changing_partners_better_than_sac_on_circle():
-    """Circle, Dynamics 1-3 switching with p = 0.01, 600 interactions each (seed 0)."""
+    """Circle, Dynamics 1-3 switching with p = 0.01, 600 interactions each (seed 0), the paper's recipe."""
     rili = train_and_evaluate("rili", 600)
     sac = train_and_evaluate("sac", 600)
     print("rili", rili, "sac", sac)

@@ -154,9 +154,10 @@ class Reference:
                 torch.testing.assert_close(ours, theirs, rtol=0, atol=atol)
 
 
+@pytest.mark.parametrize("recipe", ["paper", "default"])
 @pytest.mark.parametrize("algorithm", ["rili", "sac", "oracle", "sili"])
-def test_fast_update_matches_the_plain_reference(algorithm):
-    agent = Agent("circle", algorithm, seed=3, **SMALL)
+def test_fast_update_matches_the_plain_reference(algorithm, recipe):
+    agent = Agent("circle", algorithm, seed=3, recipe=recipe, **SMALL)
     agent.learn(SMALL["warmup"], progress=False)  # a buffer of random interactions; no update yet
     reference = Reference(agent)
     reference.assert_same_weights(atol=0)

@@ -39,6 +39,8 @@ class Agent:
         algorithm: a name in :data:`rili.agents.config.ALGORITHMS`.
         seed: seeds the environment's stream, the network initialisation and all sampling.
         env_kwargs: keyword arguments of the environment (``partners``, ``switch_prob``, ...).
+        recipe: a name in :data:`rili.agents.config.RECIPES`: ``"default"`` (if not given) or
+            ``"paper"``, the paper's training recipe exactly.
         **overrides: fields of :class:`~rili.agents.config.AgentConfig`.
 
     Example::
@@ -50,9 +52,9 @@ class Agent:
     """
 
     def __init__(self, env: str = "circle", algorithm: str = "rili", *, seed: int = 0,
-                 env_kwargs: dict[str, Any] | None = None, **overrides: Any) -> None:
+                 env_kwargs: dict[str, Any] | None = None, recipe: str | None = None, **overrides: Any) -> None:
         self.algorithm = algorithm
-        self.config: AgentConfig = make_config(algorithm, **overrides)
+        self.config: AgentConfig = make_config(algorithm, recipe, **overrides)
         self.env_name = rili.envs.env_id(env)
         self.env_kwargs = dict(env_kwargs or {})
         self.env: PartnerEnv = rili.envs.make(self.env_name, **self.env_kwargs)
@@ -75,14 +77,15 @@ class Agent:
         self.action_low = env.action_space.low.astype(np.float64)
         self.action_high = env.action_space.high.astype(np.float64)
         self.latent_size = {"none": 0, "oracle": env.strategy_dim, "learned": cfg.latent_dim}[cfg.latent]
-        policy_in = self.obs_dim + 1 + self.latent_size  # state, time within the interaction, latent
+        # state, time within the interaction, latent (and the previous step's reward)
+        policy_in = self.obs_dim + 1 + self.latent_size + int(cfg.reward_feedback)
 
         dev = self.device
         with torch.random.fork_rng(devices=[]):  # seeded initialisation, global RNG untouched
             torch.manual_seed(self.seed)
             self.actor = Actor(policy_in, self.act_dim, cfg.hidden, self.action_low, self.action_high).to(dev)
-            self.critic = TwinCritic(policy_in, self.act_dim, cfg.hidden).to(dev)
-            self.critic_target = TwinCritic(policy_in, self.act_dim, cfg.hidden).to(dev)
+            self.critic = TwinCritic(policy_in, self.act_dim, cfg.hidden, cfg.critic_layer_norm).to(dev)
+            self.critic_target = TwinCritic(policy_in, self.act_dim, cfg.hidden, cfg.critic_layer_norm).to(dev)
             self.buffer = InteractionBuffer(cfg.buffer_size, self.horizon, self.obs_dim, self.act_dim,
                                             env.strategy_dim, cfg.reward_scale)
             self.encoder: Encoder | None = None
@@ -94,7 +97,10 @@ class Agent:
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
         self.log_alpha = torch.tensor(math.log(cfg.alpha), device=dev, requires_grad=True)
+        # -dim(A), either against the log-probability in the action box (the paper's) or in [-1, 1]^d.
         self.target_entropy = -float(self.act_dim)
+        if cfg.entropy_target == "normalized":
+            self.target_entropy += float(np.log((self.action_high - self.action_low) / 2).sum())
         # fused: one kernel updates all of an optimiser's tensors (the same Adam, not one loop per tensor).
         adam = dict(fused=True)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr, **adam)
@@ -115,9 +121,11 @@ class Agent:
         self._started = False  # whether the training stream has begun (env reset with the seed)
 
     # ----------------------------------------------------------------- acting
-    def _policy_input(self, obs: torch.Tensor, t: int, z: torch.Tensor) -> torch.Tensor:
-        time_feature = torch.full((1,), t / self.horizon, device=self.device)
-        return torch.cat([obs, time_feature, z]).unsqueeze(0)
+    def _policy_input(self, obs: torch.Tensor, t: int, z: torch.Tensor, prev_reward: float) -> torch.Tensor:
+        features = [obs, torch.full((1,), t / self.horizon, device=self.device), z]
+        if self.config.reward_feedback:
+            features.append(torch.full((1,), prev_reward * self.config.reward_scale, device=self.device))
+        return torch.cat(features).unsqueeze(0)
 
     @torch.no_grad()
     def latent(self, history: torch.Tensor, info: dict) -> torch.Tensor:
@@ -129,9 +137,11 @@ class Agent:
         return torch.zeros(0, device=self.device)
 
     @torch.no_grad()
-    def predict(self, obs: np.ndarray, t: int, z: torch.Tensor, deterministic: bool = True) -> np.ndarray:
-        """The action for observation ``obs`` at step ``t`` of an interaction with latent ``z``."""
-        x = self._policy_input(torch.as_tensor(obs, dtype=torch.float32, device=self.device), t, z)
+    def predict(self, obs: np.ndarray, t: int, z: torch.Tensor, deterministic: bool = True,
+                prev_reward: float = 0.0) -> np.ndarray:
+        """The action for observation ``obs`` at step ``t`` of an interaction with latent ``z``;
+        ``prev_reward`` is the reward of step t - 1 (0 at t = 0), seen if ``reward_feedback``."""
+        x = self._policy_input(torch.as_tensor(obs, dtype=torch.float32, device=self.device), t, z, prev_reward)
         a = self.actor.mean_action(x) if deterministic else self.actor.sample(x, self.torch_rng)[0]
         return a[0].cpu().numpy().astype(np.float64)
 
@@ -144,13 +154,14 @@ class Agent:
         h = self.horizon
         out = {"obs": np.zeros((h, self.obs_dim)), "next_obs": np.zeros((h, self.obs_dim)),
                "actions": np.zeros((h, self.act_dim)), "rewards": np.zeros(h)}
+        reward = 0.0
         for t in range(h):
             if policy == "random":
                 action = self.rng.uniform(self.action_low, self.action_high)
             elif callable(policy):
                 action = policy(obs, t)
             else:
-                action = self.predict(obs, t, z, deterministic=(policy == "mean"))
+                action = self.predict(obs, t, z, deterministic=(policy == "mean"), prev_reward=reward)
             next_obs, reward, _, _, info = env.step(action)
             out["obs"][t], out["actions"][t], out["rewards"][t] = obs, np.clip(action, self.action_low, self.action_high), reward
             out["next_obs"][t] = next_obs
@@ -284,12 +295,30 @@ class Agent:
         alpha_loss = -(self.log_alpha * (logp.detach() + self.target_entropy)).mean()
         return actor_loss, alpha_loss
 
+    def transition_inputs(self, w: Windows, z: torch.Tensor, z_next: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The policy's and critics' inputs x_t and x_{t+1} for every step of the B interactions in
+        ``w``, (B * H, in) each: x_t = (s_t, t / H, z^n[, r_{t-1}]); after an interaction's last step
+        the next input is the next interaction's (s_0, 0, z^{n+1}[, 0]), so the critic bootstraps
+        across the boundary."""
+        b, h, dev = w.obs.shape[0], self.horizon, self.device
+        zs = z.unsqueeze(1).expand(b, h, z.shape[-1])
+        x = [w.obs.to(dev), self._time.expand(b, h, 1), zs]
+        x_next = [
+            torch.cat([w.next_obs[:, :-1].to(dev), w.next_first_obs.to(dev).unsqueeze(1)], dim=1),
+            self._next_time.expand(b, h, 1),
+            torch.cat([zs[:, :-1], z_next.unsqueeze(1)], dim=1),
+        ]
+        if self.config.reward_feedback:  # the reward of the step before (0 at an interaction's first step)
+            seen = w.rewards.to(dev) * self.config.reward_scale
+            x.append(F.pad(seen[:, :-1], (1, 0)).unsqueeze(-1))
+            x_next.append(torch.cat([seen[:, :-1], torch.zeros(b, 1, device=dev)], dim=1).unsqueeze(-1))
+        return torch.cat(x, dim=-1).reshape(b * h, -1), torch.cat(x_next, dim=-1).reshape(b * h, -1)
+
     def _update(self) -> dict[str, torch.Tensor]:
         """One gradient update on a batch of windows of k + 1 consecutive interactions."""
         cfg, h, dev = self.config, self.horizon, self.device
         w = self.buffer.sample(cfg.batch_size, cfg.history, self.rng)
         b = cfg.batch_size
-        obs, next_obs = w.obs.to(dev), w.next_obs.to(dev)
         actions, rewards = w.actions.to(dev), w.rewards.to(dev) * cfg.reward_scale
         stats: dict[str, torch.Tensor] = {}
 
@@ -305,13 +334,7 @@ class Agent:
             rewards[:, -1] -= cfg.stability_weight * (z_next - z).pow(2).sum(-1)
 
         # 2. SAC on every step of interaction n (Equation 2).
-        zs = z.unsqueeze(1).expand(b, h, z.shape[-1])
-        x = torch.cat([obs, self._time.expand(b, h, 1), zs], dim=-1).reshape(b * h, -1)
-        x_next = torch.cat([
-            torch.cat([next_obs[:, :-1], w.next_first_obs.to(dev).unsqueeze(1)], dim=1),
-            self._next_time.expand(b, h, 1),
-            torch.cat([zs[:, :-1], z_next.unsqueeze(1)], dim=1),
-        ], dim=-1).reshape(b * h, -1)
+        x, x_next = self.transition_inputs(w, z, z_next)
         a = actions.reshape(b * h, -1)
         alpha = self.log_alpha.exp().detach()
         noise_next = torch.randn((b * h, self.act_dim), generator=self.torch_rng).to(dev)
@@ -340,19 +363,24 @@ class Agent:
                  deterministic: bool = True) -> dict[str, dict[str, Any]]:
         """Mean cost per interaction against each partner, with no switching and a fresh history.
 
-        Returns ``{partner: {"mean_cost", "sem", "n", "costs"}}``; the cost is the negative reward
-        of a whole interaction, as in the paper. Nothing is learned.
+        Returns ``{partner: {"mean_cost", "sem", "n", "costs", "latents", "strategies"}}``; the cost
+        is the negative reward of a whole interaction, as in the paper; ``latents`` and
+        ``strategies`` (one row per interaction) feed :func:`rili.agents.diagnostics.probe_r2`.
+        Nothing is learned.
         """
         if interactions < 1:
             raise ValueError(f"interactions must be >= 1, got {interactions}")
         results = {}
         for name in partners or list(self.env.partners):
             env = self.make_env(partner=name, switch_prob=0.0)
-            costs = self.rollout(env, interactions, seed=seed, policy="mean" if deterministic else "sample")["costs"]
+            played = self.rollout(env, interactions, seed=seed, policy="mean" if deterministic else "sample")
             env.close()
+            costs = played["costs"]
             results[name] = {"mean_cost": float(np.mean(costs)),
                              "sem": float(np.std(costs, ddof=1) / math.sqrt(len(costs))) if len(costs) > 1 else 0.0,
-                             "n": len(costs), "costs": costs}
+                             "n": len(costs), "costs": costs,
+                             "latents": np.stack(played["latents"]).tolist(),
+                             "strategies": np.stack(played["strategies"]).tolist()}
         return results
 
     def make_env(self, partner: str | None = None, **overrides: Any) -> PartnerEnv:
@@ -373,9 +401,10 @@ class Agent:
                 policy: str = "mean", render: bool = False) -> dict[str, list]:
         """Play ``interactions`` interactions in ``env`` from a fresh history, learning nothing.
 
-        Returns ``{"costs", "partners"}`` per interaction, and ``"frames"`` if ``render``."""
+        Returns ``{"costs", "partners", "latents", "strategies"}`` per interaction (z and the true
+        strategy it should know), and ``"frames"`` if ``render``."""
         history: deque[torch.Tensor] = deque(maxlen=self.config.history)
-        costs, partners = [], []
+        costs, partners, latents, strategies = [], [], [], []
         frames: list | None = [] if render else None
         obs, info = env.reset(seed=seed)
         for i in range(interactions):
@@ -391,7 +420,9 @@ class Agent:
             history.append(self.buffer.interaction_features(step["next_obs"], step["actions"], step["rewards"]))
             costs.append(-float(step["rewards"].sum()))
             partners.append(info["partner"])
-        result = {"costs": costs, "partners": partners}
+            latents.append(z.cpu().numpy())
+            strategies.append(np.asarray(info["strategy"], dtype=np.float64))
+        result = {"costs": costs, "partners": partners, "latents": latents, "strategies": strategies}
         if frames is not None:
             result["frames"] = frames
         return result
@@ -432,6 +463,7 @@ class Agent:
         partners of your own, which are saved by name only when they cannot be pickled)."""
         state = read_checkpoint(path)
         config = dict(state["config"])
+        config.setdefault("recipe", "paper")  # checkpoints from before recipes were the paper's
         if device is not None:
             config["device"] = device
         algorithm = state["algorithm"]

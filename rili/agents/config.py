@@ -18,13 +18,16 @@ from dataclasses import dataclass
 from typing import Any
 
 LATENTS = ("none", "oracle", "learned")
+ENTROPY_TARGETS = ("box", "normalized")
 
 
 @dataclass
 class AgentConfig:
-    """Every hyperparameter of the agent; defaults are the paper's setting.
+    """Every hyperparameter of the agent; the dataclass defaults are the paper's setting (the
+    ``paper`` recipe); :func:`make_config` applies the ``default`` recipe on top unless told otherwise.
 
     Attributes:
+        recipe: the name in :data:`RECIPES` this config was made from (recorded in run directories).
         latent: ``"none"`` (SAC), ``"oracle"`` (true strategy) or ``"learned"`` (encoder).
         history: k, the interactions the encoder reads.
         latent_dim: size of z (the paper: 10).
@@ -37,6 +40,15 @@ class AgentConfig:
         tau: Polyak rate of the target critics.
         lr, latent_lr: Adam learning rates of SAC and of the encoder/decoder.
         alpha: initial entropy temperature; ``autotune_alpha`` tunes it towards ``-act_dim``.
+        entropy_target: where that target ``-act_dim`` is measured. ``"box"`` (the paper's and the
+            authors' code): against the log-probability in the action box, which includes the log of
+            the box's half-width, so on Circle (+-0.2) the target is barely below a uniform policy's
+            entropy and the temperature climbs until the policy is nearly uniform. ``"normalized"``:
+            in the normalised box [-1, 1]^d, i.e. the target shifted by the log half-widths.
+        reward_feedback: the policy and critics also see the previous step's (scaled) reward of the
+            current interaction (0 at its first step). The rewards reveal how far the partner is,
+            so the policy can correct an imprecise latent within the interaction.
+        critic_layer_norm: LayerNorm (without affine weights) after each hidden layer of the critics.
         reward_scale: rewards are multiplied by this before entering the losses (Circle's are ~ -100).
         warmup: interactions of uniformly random actions before updates start.
         updates_per_step: gradient updates per environment step (1, as in the paper).
@@ -45,6 +57,7 @@ class AgentConfig:
         threads: torch intra-op threads (``None``: leave torch's default).
     """
 
+    recipe: str = "paper"
     latent: str = "learned"
     history: int = 4
     latent_dim: int = 10
@@ -59,6 +72,9 @@ class AgentConfig:
     latent_lr: float = 1e-3
     alpha: float = 0.1
     autotune_alpha: bool = True
+    entropy_target: str = "box"
+    reward_feedback: bool = False
+    critic_layer_norm: bool = False
     reward_scale: float = 0.01
     warmup: int = 20
     updates_per_step: float = 1.0
@@ -79,6 +95,8 @@ class AgentConfig:
             (0.0 < self.tau <= 1.0, f"tau must lie in (0, 1], got {self.tau}"),
             (self.lr > 0 and self.latent_lr > 0, "learning rates must be positive"),
             (self.alpha > 0, f"alpha must be positive, got {self.alpha}"),
+            (self.entropy_target in ENTROPY_TARGETS,
+             f"entropy_target must be one of {', '.join(ENTROPY_TARGETS)}, got {self.entropy_target!r}"),
             (self.reward_scale > 0, f"reward_scale must be positive, got {self.reward_scale}"),
             (self.warmup >= 0, f"warmup must be >= 0, got {self.warmup}"),
             (self.updates_per_step >= 0, f"updates_per_step must be >= 0, got {self.updates_per_step}"),
@@ -105,12 +123,28 @@ ALGORITHMS: dict[str, dict[str, Any]] = {
 }
 
 
-def make_config(algorithm: str, **overrides: Any) -> AgentConfig:
-    """The config of ``algorithm`` with ``overrides`` applied (unknown keys are an error)."""
+# The training recipes: overrides of AgentConfig's defaults (the paper's), shared by every
+# algorithm alike so that comparisons between algorithms stay fair. What each change bought is
+# measured in docs/results.md ("Training recipes").
+RECIPES: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "default": {"entropy_target": "normalized"},
+}
+DEFAULT_RECIPE = "default"
+
+
+def make_config(algorithm: str, recipe: str | None = None, **overrides: Any) -> AgentConfig:
+    """The config of ``algorithm`` under ``recipe`` (:data:`DEFAULT_RECIPE` if None) with
+    ``overrides`` applied on top (unknown keys are an error)."""
     if algorithm not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {algorithm!r}; accepted: {', '.join(ALGORITHMS)}")
+    recipe = overrides.pop("recipe", None) if recipe is None else recipe
+    recipe = DEFAULT_RECIPE if recipe is None else recipe
+    if recipe not in RECIPES:
+        raise ValueError(f"unknown recipe {recipe!r}; accepted: {', '.join(RECIPES)}")
+    overrides.pop("recipe", None)
     fields = {f.name for f in dataclasses.fields(AgentConfig)}
     unknown = sorted(set(overrides) - fields)
     if unknown:
         raise ValueError(f"unknown agent parameter(s) {unknown}; accepted: {', '.join(sorted(fields))}")
-    return AgentConfig(**{**ALGORITHMS[algorithm], **overrides}).validate()
+    return AgentConfig(**{**RECIPES[recipe], **ALGORITHMS[algorithm], **overrides, "recipe": recipe}).validate()

@@ -144,8 +144,9 @@ class TwinCritic(nn.Module):
 
     members = 2
 
-    def __init__(self, in_dim: int, act_dim: int, hidden: int) -> None:
+    def __init__(self, in_dim: int, act_dim: int, hidden: int, layer_norm: bool = False) -> None:
         super().__init__()
+        self.layer_norm = layer_norm
         nets = [[m for m in mlp(in_dim + act_dim, hidden, 1) if isinstance(m, nn.Linear)] for _ in range(self.members)]
         self.weights = nn.ParameterList(
             nn.Parameter(torch.stack([net[i].weight.detach().t() for net in nets]).contiguous()) for i in range(3))
@@ -162,6 +163,11 @@ class TwinCritic(nn.Module):
         (w0, w1, w2), (b0, b1, b2) = self.weights, self.biases
         if not grad_weights:
             w0, w1, w2, b0, b1, b2 = (p.detach() for p in (w0, w1, w2, b0, b1, b2))
-        h = torch.baddbmm(b0, h, w0).relu_()
-        h = torch.baddbmm(b1, h, w1).relu_()
+        h = torch.baddbmm(b0, h, w0)
+        if self.layer_norm:
+            h = nn.functional.layer_norm(h, h.shape[-1:])
+        h = torch.baddbmm(b1, h.relu_(), w1)
+        if self.layer_norm:
+            h = nn.functional.layer_norm(h, h.shape[-1:])
+        h = h.relu_()
         return torch.baddbmm(b2, h, w2).squeeze(-1)

@@ -1,9 +1,11 @@
-"""The paper's experiments, end to end: ``rili experiment changing-partners | new-partner | user-study``.
+"""The paper's experiments, end to end: ``rili experiment changing-partners | new-partner | user-study``,
+and ``learning-curves`` (evaluation cost against training interactions, recipes side by side).
 
 - :mod:`~rili.experiments.changing_partners` — experiment 1 (five methods, Dynamics 1-3, the
   upper-bound planner of :mod:`~rili.experiments.planner`);
 - :mod:`~rili.experiments.new_partner` — experiment 2 (RILI-Transfer, -Scratch, -Resume);
 - :mod:`~rili.experiments.user_study` — the user study with simulated participants;
+- :mod:`~rili.experiments.learning_curves` — learning curves of RILI under each training recipe and the Oracle;
 - :mod:`~rili.experiments.stats` — the ANOVAs and post-hoc tests;
 - :mod:`~rili.experiments.budgets` — ``smoke``, ``quick``, ``paper``;
 - :mod:`~rili.experiments.runs` — checkpointed trainings, Ray.
@@ -17,34 +19,53 @@ Example::
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import shlex
 import sys
-from typing import Any
+from typing import Any, Sequence
 
 from rili.experiments.budgets import BUDGETS, get_budget
 
-EXPERIMENTS = ("changing-partners", "new-partner", "user-study")
+EXPERIMENTS = ("changing-partners", "new-partner", "user-study", "learning-curves")
 
 
 def run_experiment(name: str, budget: str = "quick", seeds: int | None = None, jobs: int = 1,
                    ray_address: str | None = None, out: str | os.PathLike | None = None,
-                   runs: str | os.PathLike | None = None, command: str = "") -> dict[str, Any]:
+                   runs: str | os.PathLike | None = None, command: str = "",
+                   recipe: Sequence[str] | str | None = None, envs: Sequence[str] | None = None) -> dict[str, Any]:
     """Run (or finish) experiment ``name`` at ``budget``; returns the paths written.
 
     ``out`` defaults to ``results/<budget>/<name>``, ``runs`` (the trainings, shared by the
-    experiments) to ``<out>/../runs``. ``seeds`` defaults to the budget's.
+    experiments) to ``<out>/../runs``. ``seeds`` defaults to the budget's. ``recipe``: the training
+    recipe of every agent (default: :data:`~rili.agents.config.DEFAULT_RECIPE`); ``learning-curves``
+    takes several and ``envs`` (default: Circle).
     """
-    from rili.experiments import changing_partners, new_partner, user_study
+    from rili.agents.config import DEFAULT_RECIPE, RECIPES
+    from rili.experiments import changing_partners, learning_curves, new_partner, user_study
     from rili.experiments.common import make_context
 
-    modules = {"changing-partners": changing_partners, "new-partner": new_partner, "user-study": user_study}
+    modules = {"changing-partners": changing_partners, "new-partner": new_partner, "user-study": user_study,
+               "learning-curves": learning_curves}
     if name not in modules:
         raise ValueError(f"unknown experiment {name!r}; accepted: {', '.join(EXPERIMENTS)}")
+    recipes = [recipe] if isinstance(recipe, str) else list(recipe or [])
+    for r in recipes:
+        if r not in RECIPES:
+            raise ValueError(f"unknown recipe {r!r}; accepted: {', '.join(RECIPES)}")
+    if name != "learning-curves" and len(recipes) > 1:
+        raise ValueError(f"{name} trains under one recipe; several are for learning-curves")
     b = get_budget(budget)
     n_seeds = b.seeds if seeds is None else int(seeds)
     if n_seeds < 1:
         raise ValueError(f"--seeds must be at least 1, got {n_seeds}")
+    if name == "learning-curves":
+        ctx = make_context(name, budget, out, runs, jobs, ray_address)
+        return learning_curves.run(b, n_seeds, ctx, command=command, envs=tuple(envs or ("circle",)),
+                                   recipes=tuple(recipes or ("paper", DEFAULT_RECIPE)))
+    if envs:
+        raise ValueError("--env is for learning-curves; the paper's experiments fix their environments")
+    b = dataclasses.replace(b, agent={**b.agent, "recipe": recipes[0] if recipes else DEFAULT_RECIPE})
     ctx = make_context(name, budget, out, runs, jobs, ray_address)
     return modules[name].run(b, n_seeds, ctx, command=command)
 
@@ -59,13 +80,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ray-address", help="a Ray cluster to run on (e.g. ray://host:10001 or auto)")
     parser.add_argument("--out", help="the experiment's folder (default results/BUDGET/NAME)")
     parser.add_argument("--runs", help="where trainings live, shared by the experiments (default OUT/../runs)")
+    parser.add_argument("--recipe", nargs="+", metavar="NAME",
+                        help="training recipe(s): default or paper (learning-curves: several, default: paper default)")
+    parser.add_argument("--env", nargs="+", metavar="ENV", help="learning-curves: circle, driving, robot, tower")
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
     """``rili experiment``: run it and print where the results are."""
     command = "rili " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:] else ""
     paths = run_experiment(args.name, budget=args.budget, seeds=args.seeds, jobs=args.jobs,
-                           ray_address=args.ray_address, out=args.out, runs=args.runs, command=command)
+                           ray_address=args.ray_address, out=args.out, runs=args.runs, command=command,
+                           recipe=args.recipe, envs=args.env)
     print(f"{args.name}: wrote {paths['csv']}, {paths['stats']} and the figure beside them")
     return 0
 

@@ -58,6 +58,10 @@ class Budget:
         study_interactions: interactions per participant and condition (the paper: 35).
         study_transfer: RILI-Transfer's options in the user study (default: those of
             :mod:`rili.agents.transfer`, which the app uses with real people too).
+        curve_interactions: the learning curves' training interactions per environment.
+        curve_agent: their AgentConfig overrides (the paper's network sizes unless smoke).
+        curve_marks: evaluation points along each curve.
+        curve_eval_interactions: evaluation interactions per partner at each point.
     """
 
     name: str
@@ -73,6 +77,11 @@ class Budget:
     study_per_group: int = 6
     study_interactions: int = 35
     study_transfer: dict[str, Any] = field(default_factory=dict)
+    curve_interactions: dict[str, int] = field(default_factory=lambda: dict.fromkeys(
+        ("circle", "driving", "robot", "tower"), 3000))
+    curve_agent: dict[str, Any] = field(default_factory=lambda: {"threads": 1})
+    curve_marks: int = 6
+    curve_eval_interactions: int = 190
 
 
 def _planners(circle: int, driving: int, robot: int) -> dict[str, PlannerSettings]:
@@ -108,6 +117,11 @@ BUDGETS: dict[str, Budget] = {
         study_per_group=2,
         study_interactions=6,
         study_transfer={"bank_size": 5, "explore_interactions": 4},
+        curve_interactions=dict.fromkeys(("circle", "driving", "robot", "tower"), 12),
+        curve_agent={"hidden": 16, "encoder_hidden": 16, "decoder_hidden": 16, "batch_size": 4, "warmup": 6,
+                     "updates_per_step": 0.1, "buffer_size": 1000, "threads": 1},
+        curve_marks=2,
+        curve_eval_interactions=3,
     ),
     "quick": Budget(
         name="quick",
@@ -137,6 +151,8 @@ BUDGETS: dict[str, Budget] = {
         transfer={"bank_size": 40, "explore_interactions": 50},
         study_per_group=6,
         study_interactions=35,
+        curve_interactions={"circle": 30_000, "driving": 30_000, "robot": 10_000, "tower": 20_000},
+        curve_marks=10,
     ),
 }
 

@@ -58,7 +58,9 @@ class TrainSpec:
 
     @property
     def name(self) -> str:
-        return f"{self.env}-{self.algorithm}-s{self.seed}"
+        from rili.agents.config import DEFAULT_RECIPE
+
+        return f"{self.env}-{self.algorithm}-{self.config.get('recipe', DEFAULT_RECIPE)}-s{self.seed}"
 
     def training_part(self) -> dict[str, Any]:
         """What must match for a run directory to continue this training."""

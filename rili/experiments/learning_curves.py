@@ -1,0 +1,195 @@
+"""Learning curves: evaluation cost against training interactions, training recipes side by side.
+
+For each environment, RILI trains under every recipe asked for (``paper``, ``default``) and the
+Oracle under the first recipe that is not the paper's (the Oracle is given the partner's true
+strategy, so it shows what the SAC core alone reaches; RILI's distance to it is the latent's
+share of the cost). Each training is evaluated at evenly spaced marks — mean action, no
+switching, the training partners one at a time, the same evaluation seed for all — and the
+planner that knows the dynamics (:mod:`rili.experiments.planner`) gives the line to reach
+(Tower: 0, every block where the robot wants it).
+
+Outputs in the experiment folder:
+
+- ``learning-curves.csv`` — one row per (env, method, recipe, seed, interactions, partner):
+  the mean evaluation cost and the latent probe's R^2 (:mod:`rili.agents.diagnostics`);
+- ``learning-curves.png`` / ``.pdf`` — per environment, the mean over partners against
+  interactions (the seeds' mean, their range shaded), the planner dashed;
+- ``stats.md`` — the table of the last mark, per method and recipe, with the seeds' values.
+
+Every training is checkpointed in its own run directory (``RUNS/learning-curves/<name>``); a mark once evaluated is stored in the
+run's ``curve.json``, so a rerun only does what is missing.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import pandas as pd
+
+from rili.agents.config import RECIPES
+from rili.agents.diagnostics import probe_r2
+from rili.experiments.budgets import Budget
+from rili.experiments.common import Context, apply, footer, pyplot, save_figure, write_csv
+from rili.experiments.runs import TrainSpec, run_tasks, train_run
+from rili.io import atomic_write_json, atomic_write_text
+
+NAME = "learning-curves"
+ENVS = ("circle", "driving", "robot", "tower")
+SWITCH_PROB = 0.01
+EVAL_SEED = 12345
+CURVE_FILE = "curve.json"
+PLANNED_ENVS = ("circle", "driving", "robot")  # Tower's best is 0: no search needed
+
+
+def train_specs(budget: Budget, seeds: int, envs: Sequence[str], recipes: Sequence[str]) -> list[TrainSpec]:
+    """RILI under each recipe, and the Oracle under the first recipe other than the paper's."""
+    for recipe in recipes:
+        if recipe not in RECIPES:
+            raise ValueError(f"unknown recipe {recipe!r}; accepted: {', '.join(RECIPES)}")
+    oracle_recipe = next((r for r in recipes if r != "paper"), recipes[0])
+    pairs = [("rili", r) for r in recipes] + [("oracle", oracle_recipe)]
+    return [TrainSpec(env=env, algorithm=algorithm, seed=seed, interactions=budget.curve_interactions[env],
+                      env_kwargs={"switch_prob": SWITCH_PROB}, config={**budget.curve_agent, "recipe": recipe},
+                      checkpoint_every=budget.checkpoint_every, eval_interactions=budget.curve_eval_interactions,
+                      eval_seed=EVAL_SEED)
+            for env in envs for algorithm, recipe in pairs for seed in range(seeds)]
+
+
+def marks(total: int, count: int) -> list[int]:
+    """``count`` evenly spaced evaluation points up to ``total`` (at least 1 apart)."""
+    return sorted({max(1, round(total * (i + 1) / count)) for i in range(count)})
+
+
+def curve_task(spec: TrainSpec, runs_dir: str, points: Sequence[int]) -> dict[str, Any]:
+    """Train ``spec`` up to each of ``points`` in turn and evaluate there; evaluations already in
+    the run's ``curve.json`` (with the same evaluation settings) are kept, not redone."""
+    run_dir = Path(runs_dir) / NAME / spec.name  # apart from experiment 1's trainings of other lengths
+    path = run_dir / CURVE_FILE
+    settings = {"interactions": spec.eval_interactions, "seed": spec.eval_seed, "policy": "mean"}
+    stored: dict[str, Any] = {"settings": settings, "marks": {}}
+    if path.exists():
+        previous = json.loads(path.read_text())
+        if previous.get("settings") == settings:
+            stored = previous
+    started = time.perf_counter()
+    for point in points:
+        if str(point) in stored["marks"]:
+            continue
+        agent = train_run(replace(spec, interactions=point), run_dir)
+        results = agent.evaluate(interactions=spec.eval_interactions, seed=spec.eval_seed)
+        latents = np.concatenate([r["latents"] for r in results.values()])
+        strategies = np.concatenate([r["strategies"] for r in results.values()])
+        r2 = probe_r2(latents, strategies) if agent.encoder is not None else float("nan")
+        stored["marks"][str(point)] = {"costs": {p: r["mean_cost"] for p, r in results.items()},
+                                       "latent_r2": None if np.isnan(r2) else r2,
+                                       "seconds": _train_seconds(run_dir)}
+        atomic_write_json(path, stored)
+    return {"spec": spec, "marks": stored["marks"], "seconds": time.perf_counter() - started}
+
+
+def _train_seconds(run_dir: Path) -> float | None:
+    """Training wall time so far, from the last row of ``progress.csv`` (it spans resumes only
+    within one process: a resumed run restarts its clock)."""
+    log = run_dir / "progress.csv"
+    if not log.exists():
+        return None
+    frame = pd.read_csv(log, usecols=["seconds"])
+    return float(frame["seconds"].iloc[-1]) if len(frame) else None
+
+
+def planner_line(env: str, budget: Budget, out_dir: str, partners: Sequence[str]) -> float:
+    """The planner's mean cost over ``partners`` (0 on Tower)."""
+    if env not in PLANNED_ENVS:
+        return 0.0
+    from rili.experiments.changing_partners import upper_bound_task
+
+    return float(np.mean([np.mean(upper_bound_task(env, p, budget.planner[env], out_dir)) for p in partners]))
+
+
+def run(budget: Budget, seeds: int, ctx: Context, command: str = "", envs: Sequence[str] = ("circle",),
+        recipes: Sequence[str] = ("paper", "default")) -> dict[str, Any]:
+    """Train and evaluate at every mark, then write the CSV, the figure and stats.md."""
+    for env in envs:
+        if env not in ENVS:
+            raise ValueError(f"unknown environment {env!r} for learning curves; accepted: {', '.join(ENVS)}")
+    specs = train_specs(budget, seeds, envs, recipes)
+    tasks: list[tuple] = [(curve_task, s, str(ctx.runs), marks(s.interactions, budget.curve_marks)) for s in specs]
+    results = run_tasks(apply, tasks, jobs=ctx.jobs, address=ctx.address,
+                        describe=lambda task: f"learning curve {task[1].name}")
+    rows = []
+    for result in results:
+        spec = result["spec"]
+        for point, mark in result["marks"].items():
+            for partner, cost in mark["costs"].items():
+                rows.append({"env": spec.env, "method": spec.algorithm, "recipe": spec.config["recipe"],
+                             "seed": spec.seed, "interactions": int(point), "partner": partner, "cost": cost,
+                             "latent_r2": mark["latent_r2"], "train_seconds": mark["seconds"]})
+    frame = pd.DataFrame(rows).sort_values(["env", "method", "recipe", "seed", "interactions", "partner"])
+    evaluated = {env: sorted(set(frame[frame["env"] == env]["partner"])) for env in envs}
+    planner = {env: planner_line(env, budget, str(ctx.out), evaluated[env]) for env in envs}
+    write_csv(frame, ctx.out / f"{NAME}.csv")
+    plot(frame, planner, ctx.out / NAME)
+    text = (f"# Learning curves (budget `{budget.name}`, {seeds} seed(s), recipes {', '.join(recipes)})\n\n"
+            f"Training interactions: { {e: budget.curve_interactions[e] for e in envs} }; agent overrides: "
+            f"`{budget.curve_agent}`; evaluation: mean action, no switching, {budget.curve_eval_interactions} "
+            f"interactions per partner.\n\n{summary(frame, planner)}"
+            + footer(ctx, command or f"rili experiment {NAME} --budget {budget.name} --seeds {seeds}"))
+    atomic_write_text(ctx.out / "stats.md", text)
+    return {"csv": ctx.out / f"{NAME}.csv", "stats": ctx.out / "stats.md", "planner": planner}
+
+
+def per_seed(frame: pd.DataFrame) -> pd.DataFrame:
+    """Mean cost over partners per (env, method, recipe, seed, interactions)."""
+    keys = ["env", "method", "recipe", "seed", "interactions"]
+    return frame.groupby(keys, as_index=False).agg(cost=("cost", "mean"), latent_r2=("latent_r2", "first"))
+
+
+def summary(frame: pd.DataFrame, planner: dict[str, float]) -> str:
+    """A markdown table of the last mark: per method and recipe, the seeds' median and values."""
+    seeds = per_seed(frame)
+    lines = ["| env | method | recipe | interactions | median cost | per seed | per partner (seed mean) | latent R^2 |",
+             "|---|---|---|---|---|---|---|---|"]
+    for (env, method, recipe), group in seeds.groupby(["env", "method", "recipe"]):
+        last = group["interactions"].max()
+        at = group[group["interactions"] == last]
+        partners = frame[(frame["env"] == env) & (frame["method"] == method) & (frame["recipe"] == recipe)
+                         & (frame["interactions"] == last)].groupby("partner")["cost"].mean()
+        r2 = at["latent_r2"].dropna()
+        lines.append(f"| {env} | {method} | {recipe} | {last} | {at['cost'].median():.0f} | "
+                     f"{', '.join(f'{c:.0f}' for c in at['cost'])} | "
+                     f"{', '.join(f'{p} {c:.0f}' for p, c in partners.items())} | "
+                     f"{', '.join(f'{v:.3f}' for v in r2) if len(r2) else '-'} |")
+    lines.append("")
+    lines += [f"Planner (knows the dynamics), {env}: {cost:.0f}" for env, cost in planner.items()]
+    return "\n".join(lines) + "\n"
+
+
+def plot(frame: pd.DataFrame, planner: dict[str, float], stem: str | Path) -> list[Path]:
+    """Per environment: the seeds' mean cost over partners against interactions, range shaded."""
+    plt = pyplot()
+    seeds = per_seed(frame)
+    envs = [e for e in ENVS if e in set(seeds["env"])]
+    fig, axes = plt.subplots(1, len(envs), figsize=(4.8 * len(envs), 3.9), dpi=120, squeeze=False)
+    for ax, env in zip(axes[0], envs):
+        sub = seeds[seeds["env"] == env]
+        for j, ((method, recipe), group) in enumerate(sub.groupby(["method", "recipe"])):
+            stats = group.groupby("interactions")["cost"].agg(["mean", "min", "max"])
+            label = f"{'RILI' if method == 'rili' else method.capitalize()} ({recipe})"
+            ax.plot(stats.index, stats["mean"], marker="o", ms=3, color=f"C{j}", label=label)
+            ax.fill_between(stats.index, stats["min"], stats["max"], color=f"C{j}", alpha=0.15)
+        ax.axhline(planner[env], color="black", ls="--", lw=1.2, label="planner (knows the dynamics)")
+        ax.set_title(env.capitalize())
+        ax.set_xlabel("training interactions")
+        ax.set_ylabel("evaluation cost per interaction")
+        ax.grid(alpha=0.3)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), frameon=False, fontsize=9)
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    paths = save_figure(fig, stem)
+    plt.close(fig)
+    return paths

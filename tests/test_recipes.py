@@ -1,0 +1,134 @@
+"""Training recipes: the paper's kept exactly by name, and each mechanism of the default one."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from rili.agents import Agent, AgentConfig, make_config
+from rili.agents.config import RECIPES
+from rili.agents.diagnostics import buffer_latent_r2, probe_r2
+from rili.agents.networks import TwinCritic
+
+TINY = dict(hidden=32, encoder_hidden=16, decoder_hidden=8, batch_size=8, warmup=4, buffer_size=100)
+
+
+def test_the_paper_recipe_is_the_dataclass_defaults():
+    paper = make_config("rili", "paper")
+    assert dataclasses.replace(paper, recipe="paper") == AgentConfig(recipe="paper")
+    assert RECIPES["paper"] == {}
+
+
+def test_the_default_recipe_is_used_unless_told_and_overrides_go_on_top():
+    assert make_config("rili").recipe == "default"
+    assert make_config("rili").entropy_target == "normalized"
+    assert make_config("rili", "paper", entropy_target="normalized").entropy_target == "normalized"
+    assert make_config("oracle", recipe="paper").latent == "oracle"
+    assert make_config("sili", "default").stability_weight == 1.0  # the algorithm's own settings stay
+
+
+def test_an_unknown_recipe_is_a_clear_error():
+    with pytest.raises(ValueError, match="unknown recipe 'fast'; accepted: paper, default"):
+        make_config("rili", "fast")
+    with pytest.raises(ValueError, match="entropy_target must be one of box, normalized"):
+        make_config("rili", entropy_target="wide")
+
+
+@pytest.mark.parametrize("env, half_width", [("circle", 0.2), ("driving", None)])
+def test_the_entropy_target_in_the_normalised_box(env, half_width):
+    paper = Agent(env, "sac", recipe="paper", **TINY)
+    fixed = Agent(env, "sac", recipe="paper", entropy_target="normalized", **TINY)
+    assert paper.target_entropy == -paper.act_dim
+    shift = np.log((paper.action_high - paper.action_low) / 2).sum()
+    assert fixed.target_entropy == pytest.approx(-fixed.act_dim + shift)
+    if half_width is not None:  # Circle: -2 + 2 log 0.2 = -5.22
+        assert fixed.target_entropy == pytest.approx(-2 + 2 * math.log(half_width))
+
+
+def test_a_checkpoint_from_before_recipes_loads_as_the_papers(tmp_path):
+    agent = Agent("circle", "sac", recipe="paper", **TINY)
+    state = agent.state_dict()
+    for key in ("recipe", "entropy_target", "reward_feedback", "critic_layer_norm"):
+        del state["config"][key]
+    torch.save(state, tmp_path / "old.pt")
+    loaded = Agent.load(tmp_path / "old.pt")
+    assert loaded.config.recipe == "paper" and loaded.target_entropy == -2
+
+
+def test_reward_feedback_shows_the_policy_the_previous_steps_reward(monkeypatch):
+    agent = Agent("circle", "oracle", reward_feedback=True, **TINY)
+    assert agent.actor.trunk[0].in_features == agent.obs_dim + 1 + 2 + 1
+    seen = []
+    predict = agent.predict
+    monkeypatch.setattr(agent, "predict", lambda obs, t, z, deterministic, prev_reward: (
+        seen.append(prev_reward), predict(obs, t, z, deterministic, prev_reward))[1])
+    env = agent.make_env(partner="dynamics1")
+    obs, info = env.reset(seed=0)
+    step = agent.run_interaction(env, obs, agent.latent(None, info), "sample")
+    assert seen == [0.0, *step["rewards"][:-1]]
+
+
+def test_transition_inputs_carry_the_previous_reward_and_reset_it_across_the_boundary():
+    agent = Agent("circle", "oracle", reward_feedback=True, **TINY)
+    agent.learn(TINY["warmup"], progress=False)
+    w = agent.buffer.sample(3, 1, agent.rng)
+    x, x_next = agent.transition_inputs(w, w.strategy, w.next_strategy)
+    h, scale = agent.horizon, agent.config.reward_scale
+    x, x_next = x.view(3, h, -1), x_next.view(3, h, -1)
+    rewards = w.rewards * scale
+    torch.testing.assert_close(x[:, 0, -1], torch.zeros(3))
+    torch.testing.assert_close(x[:, 1:, -1], rewards[:, :-1])
+    torch.testing.assert_close(x_next[:, :-1, -1], rewards[:, :-1])
+    torch.testing.assert_close(x_next[:, -1, -1], torch.zeros(3))  # s_0 of the next interaction
+    torch.testing.assert_close(x_next[:, -1, :2], w.next_first_obs)
+    torch.testing.assert_close(x_next[:, -1, 3:5], w.next_strategy)
+    # Without feedback the inputs are the same less that column.
+    plain = Agent("circle", "oracle", **TINY)
+    px, px_next = plain.transition_inputs(w, w.strategy, w.next_strategy)
+    torch.testing.assert_close(px, x.reshape(3 * h, -1)[:, :-1])
+    torch.testing.assert_close(px_next, x_next.reshape(3 * h, -1)[:, :-1])
+
+
+def test_a_layer_normed_critic_is_two_mlps_with_layer_norm():
+    torch.manual_seed(0)
+    critic = TwinCritic(5, 2, 16, layer_norm=True)
+    x, a = torch.randn(7, 5), torch.randn(7, 2)
+    q = critic(x, a)
+    (w0, w1, w2), (b0, b1, b2) = critic.weights, critic.biases
+    for e in range(2):
+        h = torch.cat([x, a], -1) @ w0[e] + b0[e]
+        h = torch.relu(torch.nn.functional.layer_norm(h, (16,)))
+        h = torch.relu(torch.nn.functional.layer_norm(h @ w1[e] + b1[e], (16,)))
+        torch.testing.assert_close(q[e], (h @ w2[e] + b2[e]).squeeze(-1))
+    plain = TwinCritic(5, 2, 16)
+    plain.load_state_dict(critic.state_dict())
+    assert not torch.allclose(plain(x, a), q)
+
+
+def test_the_probe_reads_a_linear_latent_and_not_noise():
+    rng = np.random.default_rng(0)
+    strategies = rng.normal(size=(400, 2))
+    latents = np.concatenate([strategies @ rng.normal(size=(2, 6)), rng.normal(size=(400, 4))], axis=1)
+    assert probe_r2(latents, strategies) > 0.999
+    assert probe_r2(rng.normal(size=(400, 6)), strategies) < 0.1
+    assert math.isnan(probe_r2(latents[:5], strategies[:5]))
+    with pytest.raises(ValueError, match="differ in length"):
+        probe_r2(latents, strategies[:10])
+
+
+def test_the_buffer_probe_leaves_training_untouched():
+    agent = Agent("circle", "rili", **TINY)
+    agent.learn(TINY["warmup"] + 2, progress=False)
+    before = agent.rng.bit_generator.state
+    r2 = buffer_latent_r2(agent, samples=64)
+    assert np.isfinite(r2) and agent.rng.bit_generator.state == before
+    assert math.isnan(buffer_latent_r2(Agent("circle", "sac", **TINY)))
+
+
+def test_evaluate_returns_the_latents_and_strategies_it_saw():
+    agent = Agent("circle", "oracle", **TINY)
+    result = agent.evaluate(partners=["dynamics1"], interactions=5)["dynamics1"]
+    assert np.shape(result["latents"]) == (5, 2) and np.shape(result["strategies"]) == (5, 2)
+    np.testing.assert_allclose(result["latents"], result["strategies"], atol=1e-6)  # the Oracle is told
