@@ -62,8 +62,11 @@ def cmd_train(args) -> int:
         if args.env is None or args.algorithm is None:
             raise CLIError("train needs ENV and ALGO (or --resume DIR)")
         total = args.interactions if args.interactions is not None else 1000
+        config = {**_overrides(args.set), "device": args.device}
+        if args.recipe is not None:
+            config["recipe"] = args.recipe
         run = {"env": args.env, "algorithm": args.algorithm, "seed": args.seed, "interactions": total,
-               "env_kwargs": _env_kwargs(args), "config": {**_overrides(args.set), "device": args.device}}
+               "env_kwargs": _env_kwargs(args), "config": config}
         agent = _new_agent(run)  # validates everything before anything is written
         out = Path(args.out) if args.out else Path("runs") / f"{args.env}-{args.algorithm}-s{args.seed}"
         if (out / "checkpoint.pt").exists():
@@ -148,6 +151,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--partners", nargs="+", metavar="NAME", help="the partner pool (default: the env's training partners)")
     p.add_argument("--switch-prob", type=float, help="probability of a partner switch after each interaction (0.01)")
     p.add_argument("--device", default="cpu", help="cpu or cuda")
+    p.add_argument("--recipe", help="training recipe: default (faster learning) or paper (the paper's exactly)")
     p.add_argument("--out", help="run directory (default runs/ENV-ALGO-sSEED)")
     p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its last checkpoint")
     p.add_argument("--checkpoint-every", type=int, default=100, metavar="M", help="interactions between checkpoints")

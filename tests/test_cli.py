@@ -60,6 +60,8 @@ def test_render_random_actions(env, tmp_path, capsys):
     (["train", "circle", "rili", "--switch-prob", "2"], "switch_prob"),
     (["train", "circle", "rili", "--set", "gamma=3"], "gamma"),
     (["train", "circle", "rili", "--set", "nonsense"], "KEY=VALUE"),
+    (["train", "circle", "rili", "--recipe", "fast"], "unknown recipe 'fast'; accepted: paper, default"),
+    (["experiment", "learning-curves", "--recipe", "fast", "--budget", "smoke"], "unknown recipe 'fast'"),
     (["evaluate", "/nonexistent/run"], "no checkpoint"),
     (["train", "--resume", "/nonexistent/run"], "not a run directory"),
 ])
