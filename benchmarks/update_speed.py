@@ -76,6 +76,7 @@ ROOT = _root(sys.argv[1:])
 sys.path.insert(0, ROOT)
 
 from rili.agents import Agent  # noqa: E402
+from rili.envs.core import InteractionRecord  # noqa: E402
 
 MATMUL_OPS = {torch.ops.aten.mm.default, torch.ops.aten.addmm.default, torch.ops.aten.bmm.default,
               torch.ops.aten.baddbmm.default}
@@ -320,8 +321,8 @@ def memory_child(env: str) -> dict:
     for i in range(MEMORY_INTERACTIONS):
         if i % 1000 == 0:
             buf.start_stream()
-        buf.add(rng.normal(size=(h, o)), rng.normal(size=(h, o)), rng.normal(size=(h, a)), rng.normal(size=h),
-                rng.normal(size=s), f"p{i % 4}")
+        buf.add(InteractionRecord(rng.normal(size=(h, o)), rng.normal(size=(h, o)), rng.normal(size=(h, a)),
+                                  rng.normal(size=h), rng.normal(size=s), f"p{i % 4}", {}))
     for _ in range(3):
         agent._update()
     tensor_mb = sum(v.numel() * v.element_size() for v in vars(buf).values() if isinstance(v, torch.Tensor)) / 2**20

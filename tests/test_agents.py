@@ -8,6 +8,7 @@ import rili
 from rili.agents import ALGORITHMS, Agent, make_config
 from rili.agents.buffer import InteractionBuffer
 from rili.agents.networks import Actor, Decoder, Encoder
+from rili.envs.core import InteractionRecord
 
 TINY = dict(hidden=32, encoder_hidden=16, decoder_hidden=16, batch_size=8, warmup=3, buffer_size=500)
 
@@ -19,7 +20,8 @@ def fill_buffer(buffer, n, stream_breaks=()):
         if i in stream_breaks:
             buffer.start_stream()
         obs = np.full((h, buffer.obs_dim), i, dtype=float)
-        buffer.add(obs, obs + 0.5, np.zeros((h, buffer.act_dim)), np.full(h, float(i)), np.array([i, -i]), f"p{i % 2}")
+        buffer.add(InteractionRecord(obs, obs + 0.5, np.zeros((h, buffer.act_dim)), np.full(h, float(i)),
+                                     np.array([i, -i]), f"p{i % 2}", {}))
 
 
 # ------------------------------------------------------------------ buffer
@@ -226,7 +228,7 @@ def test_a_killed_run_resumes_and_ends_where_an_uninterrupted_run_would(tmp_path
     resumed = Agent.load(run / "checkpoint.pt")
     assert resumed.interactions_done == 10  # the last checkpoint before the kill
     resumed.learn(10, progress=False, log_dir=run, checkpoint_every=5)
-    for a, b in zip(straight._modules().values(), resumed._modules().values()):
+    for a, b in zip(straight.modules().values(), resumed.modules().values()):
         for (ka, va), (kb, vb) in zip(a.state_dict().items(), b.state_dict().items()):
             if isinstance(va, torch.Tensor):
                 torch.testing.assert_close(va, vb, rtol=0, atol=0, msg=f"{ka} differs")

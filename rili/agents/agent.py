@@ -1,10 +1,15 @@
 """The ego agent: one SAC core whose policy may be conditioned on a latent strategy.
 
-Reading order: ``__init__`` builds the networks for the configured latent; ``learn`` runs
-interactions and calls ``_update``; ``_update`` is the paper's method in one place — the
-encoder/decoder step on Equation 1, then SAC on Equation 2, whose critic bootstraps across the
-boundary of an interaction into the next interaction's first state and latent strategy;
-``evaluate`` measures cost per partner; ``save``/``load`` hold everything needed to resume.
+Reading order: ``__init__`` builds the networks for the configured latent; the interaction
+cycle is public — :meth:`Agent.begin` starts a stream of interactions (a new partner, a new
+person), :meth:`Agent.reset` starts the next interaction, :meth:`Agent.next_latent` predicts z,
+:meth:`Agent.act` chooses each action (:meth:`Agent.run_interaction` plays a whole interaction
+with it) and :meth:`Agent.observe` stores the finished interaction and takes the scheduled
+updates; :meth:`Agent.learn` is that cycle in a loop, with logging and checkpoints.
+``_update`` is the paper's method in one place — the encoder/decoder step on Equation 1, then
+SAC on Equation 2, whose critic bootstraps across the boundary of an interaction into the next
+interaction's first state and latent strategy; ``evaluate`` measures cost per partner;
+``save``/``load`` hold everything needed to resume.
 """
 
 from __future__ import annotations
@@ -25,7 +30,7 @@ import rili.envs
 from rili.agents.buffer import InteractionBuffer, Windows
 from rili.agents.config import AgentConfig, make_config
 from rili.agents.networks import Actor, Decoder, Encoder, TwinCritic
-from rili.envs.core import PartnerEnv
+from rili.envs.core import InteractionRecord, PartnerEnv
 from rili.io import atomic_torch_save
 
 CHECKPOINT_FORMAT = "rili-checkpoint-v1"
@@ -112,7 +117,8 @@ class Agent:
         self.interactions_done = 0
         self.updates_done = 0
         self._update_credit = 0.0
-        self._started = False  # whether the training stream has begun (env reset with the seed)
+        self._started = False  # whether the current stream has begun (env reset with the stream's seed)
+        self._stream_seed = self.seed  # the seed the current stream's first reset uses
 
     # ----------------------------------------------------------------- acting
     def _policy_input(self, obs: torch.Tensor, t: int, z: torch.Tensor) -> torch.Tensor:
@@ -130,40 +136,108 @@ class Agent:
 
     @torch.no_grad()
     def predict(self, obs: np.ndarray, t: int, z: torch.Tensor, deterministic: bool = True) -> np.ndarray:
-        """The action for observation ``obs`` at step ``t`` of an interaction with latent ``z``."""
+        """The policy's action for observation ``obs`` at step ``t`` of an interaction with latent ``z``."""
         x = self._policy_input(torch.as_tensor(obs, dtype=torch.float32, device=self.device), t, z)
         a = self.actor.mean_action(x) if deterministic else self.actor.sample(x, self.torch_rng)[0]
         return a[0].cpu().numpy().astype(np.float64)
 
-    def run_interaction(self, env: PartnerEnv, obs: np.ndarray, z: torch.Tensor,
-                        policy: str | Callable[[np.ndarray, int], np.ndarray] = "sample",
-                        frames: list | None = None) -> dict[str, np.ndarray]:
-        """Step ``env`` through one interaction from ``obs``; ``policy`` is ``"sample"``, ``"mean"``,
-        ``"random"`` or a callable ``(obs, t) -> action``. Returns the interaction's arrays; appends
-        a rendered frame after every step to ``frames`` if given."""
+    def training_policy(self) -> str:
+        """How the agent acts while it learns: ``"random"`` during warmup, then ``"sample"``."""
+        return "random" if self.interactions_done < self.config.warmup else "sample"
+
+    def act(self, obs: np.ndarray, t: int, z: torch.Tensor, policy: str | None = None) -> np.ndarray:
+        """The action at step ``t`` of an interaction with latent ``z``: every action the agent takes comes from here.
+
+        ``policy`` is ``"sample"`` (the stochastic policy), ``"mean"`` (its mean action),
+        ``"random"`` (uniform over the action box) or ``None`` (:meth:`training_policy`).
+        """
+        policy = self.training_policy() if policy is None else policy
+        if policy == "random":
+            return self.rng.uniform(self.action_low, self.action_high)
+        if policy not in ("sample", "mean"):
+            raise ValueError(f"unknown policy {policy!r}; accepted: sample, mean, random (or a callable)")
+        return self.predict(obs, t, z, deterministic=(policy == "mean"))
+
+    def run_interaction(self, env: PartnerEnv, obs: np.ndarray, info: dict, z: torch.Tensor,
+                        policy: str | Callable[[np.ndarray, int], np.ndarray] | None = None,
+                        frames: list | None = None) -> InteractionRecord:
+        """Step ``env`` through one interaction from ``obs`` (and the ``info`` it began with).
+
+        ``policy`` is one of :meth:`act`'s, or a callable ``(obs, t) -> action`` (a plan
+        executed open loop). Appends a rendered frame after every step to ``frames`` if given.
+        """
         h = self.horizon
-        out = {"obs": np.zeros((h, self.obs_dim)), "next_obs": np.zeros((h, self.obs_dim)),
-               "actions": np.zeros((h, self.act_dim)), "rewards": np.zeros(h)}
+        observations, next_obs = np.zeros((h, self.obs_dim)), np.zeros((h, self.obs_dim))
+        actions, rewards = np.zeros((h, self.act_dim)), np.zeros(h)
+        last_info = info
         for t in range(h):
-            if policy == "random":
-                action = self.rng.uniform(self.action_low, self.action_high)
-            elif callable(policy):
-                action = policy(obs, t)
-            else:
-                action = self.predict(obs, t, z, deterministic=(policy == "mean"))
-            next_obs, reward, _, _, info = env.step(action)
-            out["obs"][t], out["actions"][t], out["rewards"][t] = obs, np.clip(action, self.action_low, self.action_high), reward
-            out["next_obs"][t] = next_obs
-            obs = next_obs
+            action = policy(obs, t) if callable(policy) else self.act(obs, t, z, policy)
+            next_o, reward, _, _, last_info = env.step(action)
+            observations[t], actions[t], rewards[t] = obs, np.clip(action, self.action_low, self.action_high), reward
+            next_obs[t] = next_o
+            obs = next_o
             if frames is not None:
                 frames.append(env.render())
-        out["info"] = info
-        return out
+        return InteractionRecord(obs=observations, next_obs=next_obs, actions=actions, rewards=rewards,
+                                 strategy=info["strategy"], partner=info["partner"], info=last_info)
 
     # --------------------------------------------------------------- learning
+    def begin(self, env: PartnerEnv | None = None, seed: int | None = None) -> None:
+        """Start a new stream of interactions, e.g. with a new partner or a new person.
+
+        The agent plays ``env`` from now on (default: its own), its buffer starts a fresh
+        history (what came before never enters the encoder's window), and the next
+        :meth:`reset` resets ``env`` with ``seed``. A ``seed`` also reseeds the agent's own
+        random streams (random actions, batches, the policy's noise), so that streams with
+        different seeds explore differently; without one they continue, and the stream is
+        seeded with the agent's seed. Networks, buffer contents and counters are kept.
+        """
+        if env is not None:
+            self.env = env
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+            self.torch_rng.manual_seed(seed)
+        self._stream_seed = self.seed if seed is None else int(seed)
+        self._started = False
+        self.buffer.start_stream()
+
+    def reset(self) -> tuple[np.ndarray, dict]:
+        """Start the agent's next interaction: ``env.reset()``, seeded at the first of a stream."""
+        if not self._started:
+            self.buffer.start_stream()
+            self._started = True
+            return self.env.reset(seed=self._stream_seed)
+        return self.env.reset()
+
+    def next_latent(self, info: dict) -> torch.Tensor:
+        """z for the interaction about to start, from the current stream's last k interactions."""
+        return self.latent(self.buffer.recent_history(self.config.history), info)
+
+    def observe(self, record: InteractionRecord) -> dict[str, float]:
+        """Learn from a finished interaction: store it, count it, and take the updates now due.
+
+        Updates begin after warmup, once the buffer holds a window, at ``updates_per_step``
+        per environment step (the fraction carried over to the next interaction). Returns the
+        mean of each loss over the updates taken (empty if none).
+        """
+        cfg = self.config
+        self.buffer.add(record)
+        self.interactions_done += 1
+        if self.interactions_done <= cfg.warmup or not self.buffer.can_sample():
+            return {}
+        self._update_credit += cfg.updates_per_step * self.horizon
+        n = int(self._update_credit)
+        sums: dict[str, torch.Tensor] = {}
+        for _ in range(n):
+            for key, value in self._update().items():
+                sums[key] = sums.get(key, 0.0) + value
+        self._update_credit -= n
+        return {key: float(value) / n for key, value in sums.items()} if n else {}
+
     def learn(self, interactions: int, progress: bool = True, log_dir: str | os.PathLike | None = None,
               checkpoint_every: int | None = None, callback: Callable[["Agent", dict], None] | None = None) -> "Agent":
-        """Train for ``interactions`` more interactions.
+        """Train for ``interactions`` more interactions: :meth:`reset`, :meth:`next_latent`,
+        :meth:`run_interaction`, :meth:`observe`, in a loop.
 
         Args:
             progress: show a progress bar with the running cost.
@@ -182,38 +256,15 @@ class Agent:
         if progress:
             from tqdm.auto import tqdm
             bar = tqdm(total=interactions, desc=f"{self.algorithm} on {self.env_name}", unit="int")
-        cfg, env = self.config, self.env
         recent_costs: deque[float] = deque(maxlen=50)
         try:
             for _ in range(interactions):
                 started = time.perf_counter()
-                if not self._started:
-                    obs, info = env.reset(seed=self.seed)
-                    self.buffer.start_stream()
-                    self._started = True
-                else:
-                    obs, info = env.reset()
-                z = self.latent(self.buffer.recent_history(cfg.history), info)
-                policy = "random" if self.interactions_done < cfg.warmup else "sample"
-                strategy, partner = info["strategy"], info["partner"]
-                step = self.run_interaction(env, obs, z, policy)
-                self.buffer.add(step["obs"], step["next_obs"], step["actions"], step["rewards"], strategy, partner)
-                self.interactions_done += 1
-
-                losses: dict[str, float] = {}
-                if self.interactions_done > cfg.warmup and self.buffer.can_sample():
-                    self._update_credit += cfg.updates_per_step * self.horizon
-                    sums: dict[str, torch.Tensor] = {}
-                    n = int(self._update_credit)
-                    for _u in range(n):
-                        for key, value in self._update().items():
-                            sums[key] = sums.get(key, 0.0) + value
-                    self._update_credit -= n
-                    losses = {key: float(value) / n for key, value in sums.items()} if n else {}
-
-                cost = -float(step["rewards"].sum())
-                recent_costs.append(cost)
-                row = {"interaction": self.interactions_done, "partner": partner, "cost": cost,
+                obs, info = self.reset()
+                record = self.run_interaction(self.env, obs, info, self.next_latent(info))
+                losses = self.observe(record)
+                recent_costs.append(record.cost)
+                row = {"interaction": self.interactions_done, "partner": record.partner, "cost": record.cost,
                        "seconds": time.perf_counter() - started, **losses}
                 if log is not None:
                     log.write(row)
@@ -387,17 +438,18 @@ class Agent:
             z = self.latent(hist, info)
             if frames is not None:
                 frames.append(env.render())
-            step = self.run_interaction(env, obs, z, policy, frames)
-            history.append(self.buffer.interaction_features(step["next_obs"], step["actions"], step["rewards"]))
-            costs.append(-float(step["rewards"].sum()))
-            partners.append(info["partner"])
+            record = self.run_interaction(env, obs, info, z, policy, frames)
+            history.append(self.buffer.interaction_features(record.next_obs, record.actions, record.rewards))
+            costs.append(record.cost)
+            partners.append(record.partner)
         result = {"costs": costs, "partners": partners}
         if frames is not None:
             result["frames"] = frames
         return result
 
     # ------------------------------------------------------------ checkpoints
-    def _modules(self) -> dict[str, Any]:
+    def modules(self) -> dict[str, Any]:
+        """The networks and optimisers a checkpoint holds, by name."""
         mods = {"actor": self.actor, "critic": self.critic, "critic_target": self.critic_target,
                 "actor_opt": self.actor_opt, "critic_opt": self.critic_opt, "alpha_opt": self.alpha_opt}
         if self.encoder is not None:
@@ -413,11 +465,12 @@ class Agent:
             "env": self.env_name,
             "env_kwargs": portable_env_kwargs(self.env_kwargs),
             "seed": self.seed,
-            "modules": {name: m.state_dict() for name, m in self._modules().items()},
+            "modules": {name: m.state_dict() for name, m in self.modules().items()},
             "log_alpha": self.log_alpha.detach().cpu(),
             "buffer": self.buffer.state_dict(),
             "counters": {"interactions": self.interactions_done, "updates": self.updates_done,
-                         "update_credit": self._update_credit, "started": self._started},
+                         "update_credit": self._update_credit, "started": self._started,
+                         "stream_seed": self._stream_seed},
             "rng": {"numpy": self.rng.bit_generator.state, "torch": self.torch_rng.get_state()},
             "env_state": self.env.get_partner_state() if self._started else None,
         }
@@ -445,7 +498,7 @@ class Agent:
             raise ValueError(f"checkpoint is for {state.get('env')!r}, this agent for {self.env_name!r}")
         if state.get("algorithm") != self.algorithm:
             raise ValueError(f"checkpoint is from another algorithm ({state.get('algorithm')}), this agent is {self.algorithm}")
-        for name, module in self._modules().items():
+        for name, module in self.modules().items():
             if name not in state["modules"]:
                 raise ValueError(f"checkpoint has no {name!r}: it does not fit this agent")
             try:
@@ -458,6 +511,7 @@ class Agent:
         counters = state["counters"]
         self.interactions_done, self.updates_done = counters["interactions"], counters["updates"]
         self._update_credit, self._started = counters["update_credit"], counters["started"]
+        self._stream_seed = counters.get("stream_seed", self.seed)  # older checkpoints: the agent's seed
         self.rng.bit_generator.state = state["rng"]["numpy"]
         self.torch_rng.set_state(state["rng"]["torch"])
         if state["env_state"] is not None:

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from rili.envs.core import InteractionRecord
+
 
 @dataclass
 class Windows:
@@ -76,8 +78,10 @@ class InteractionBuffer:
         """The next interaction added begins a new stream (a fresh history)."""
         self._stream_length = 0
 
-    def add(self, obs, next_obs, actions, rewards, strategy, partner: str) -> None:
-        """Append one finished interaction (arrays of shapes (H, obs), (H, obs), (H, act), (H,), (S,))."""
+    def add(self, record: InteractionRecord) -> None:
+        """Append one finished interaction (:class:`~rili.envs.core.InteractionRecord`)."""
+        obs, next_obs, actions, rewards = record.obs, record.next_obs, record.actions, record.rewards
+        strategy, partner = record.strategy, record.partner
         slot = self.total % self.capacity
         self.obs[slot] = torch.as_tensor(obs, dtype=torch.float32)
         self.next_obs[slot] = torch.as_tensor(next_obs, dtype=torch.float32)

@@ -85,7 +85,7 @@ def ship(run_dir: Path, out_dir: Path, keep: int, evaluate: int = 100) -> dict[s
 
     state = read_checkpoint(run_dir)
     state["modules"] = dict(state["modules"])
-    fresh = Agent(state["env"], state["algorithm"], env_kwargs=state["env_kwargs"], **state["config"])._modules()
+    fresh = Agent(state["env"], state["algorithm"], env_kwargs=state["env_kwargs"], **state["config"]).modules()
     for name in OPTIMISERS_DROPPED:  # fresh optimisers, as this rili makes them
         state["modules"][name] = fresh[name].state_dict()
     for name in ("critic", "critic_target"):

@@ -36,6 +36,45 @@ class Interaction:
     rewards: np.ndarray
 
 
+@dataclass(frozen=True)
+class InteractionRecord:
+    """One finished interaction, as the ego agent recorded it: what it stores and learns from.
+
+    :class:`Interaction` is the partner's view (what its dynamics react to); this is the ego
+    agent's, with the observations before each step and the partner it was played with.
+    ``Agent.run_interaction`` makes one; ``InteractionBuffer.add``, RILI-Transfer and the
+    app's learners take it.
+
+    Attributes:
+        obs: ``(H, obs_dim)`` — the observation before each step.
+        next_obs: ``(H, obs_dim)`` — the observation after each step (``Interaction.states``).
+        actions: ``(H, act_dim)`` — the (clipped) actions taken.
+        rewards: ``(H,)`` — the ego agent's rewards.
+        strategy: ``(strategy_dim,)`` — the partner's true strategy during it (from ``info``
+            at its start; for the Oracle and for evaluation only, never observed).
+        partner: the name of the partner it was played with.
+        info: the environment's ``info`` after the last step (e.g. Tower's ``"tower"``).
+    """
+
+    obs: np.ndarray
+    next_obs: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    strategy: np.ndarray
+    partner: str
+    info: dict
+
+    @property
+    def total_reward(self) -> float:
+        """The interaction's total reward."""
+        return float(self.rewards.sum())
+
+    @property
+    def cost(self) -> float:
+        """The interaction's cost, as the paper reports it: its negative total reward."""
+        return -float(self.rewards.sum())
+
+
 Dynamics = Callable[[Any, Interaction, np.random.Generator], Any]
 """A partner's latent dynamics: ``(strategy, finished interaction, rng) -> next strategy``."""
 
