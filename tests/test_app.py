@@ -109,7 +109,8 @@ def test_fill_order_rebuilds_any_tower_from_any_distances():
 
 def test_transfer_learner_is_rili_transfer_step_for_step(models):
     """With a simulated person, the app's split learner gives exactly Transfer.interact's rewards."""
-    from rili.agents.transfer import Transfer, build_bank
+    from rili.agents.bank import build_bank
+    from rili.agents.transfer import Transfer
 
     base = models.model("transfer").agent
     bank = build_bank(base.buffer, 8, seed=3)  # as Transfer(seed=3) builds it; small: k-means is slow

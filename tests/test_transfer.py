@@ -8,7 +8,9 @@ import pytest
 import torch
 
 from rili.agents import Agent
-from rili.agents.transfer import METHODS, Transfer, adapt, build_bank, partner_env_kwargs
+from rili.agents.adapt import METHODS, adapt, partner_env_kwargs
+from rili.agents.bank import build_bank
+from rili.agents.transfer import Transfer
 from rili.cli import main
 
 TINY = dict(hidden=16, encoder_hidden=16, decoder_hidden=16, batch_size=8, warmup=10, updates_per_step=0.1,

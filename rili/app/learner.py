@@ -37,10 +37,12 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-from rili.agents.agent import Agent
-from rili.agents.transfer import Transfer, TrajectoryBank, build_bank
+from rili.agents.agent import Agent, read_checkpoint
+from rili.agents.bank import TrajectoryBank, build_bank
+from rili.agents.transfer import Transfer, TransferConfig
 from rili.app import CONDITIONS
-from rili.envs.tower import BLOCK_NAMES, DEFAULT_TARGET, N_BLOCKS, TowerEnv, check_permutation
+from rili.envs.core import InteractionRecord
+from rili.envs.tower import BLOCK_NAMES, DEFAULT_CLOSENESS, DEFAULT_TARGET, N_BLOCKS, TowerEnv, check_permutation
 
 BASE_ALGORITHM = {"transfer": "rili", "sili": "sili", "rili": "rili"}
 """Which trained model each condition starts from (its subfolder of a model directory)."""
@@ -48,15 +50,11 @@ BASE_ALGORITHM = {"transfer": "rili", "sili": "sili", "rili": "rili"}
 DEFAULT_MODEL_DIR = Path(__file__).resolve().parent.parent / "models" / "tower"
 """The pretrained Tower models shipped in the package (see ``rili/models/tower/README.md``)."""
 
-STATE_FORMAT = "rili-app-learner-v1"
+# v2: a transfer learner's state is Transfer.state_dict() (v1 restated it field by field).
+STATE_FORMAT = "rili-app-learner-v2"
 BANK_FORMAT = "rili-app-bank-v1"
 BANK_FILE = "bank.pt"  # beside a model's checkpoint.pt
 PERSON_BUFFER = 1000  # interactions of one person kept by RILI-Transfer (a study has 35)
-
-# RILI-Transfer's settings: rili.agents.transfer's defaults, so the app adapts as `rili adapt` does.
-BANK_SIZE = 40
-EPSILON = 0.3
-EXPLORE_INTERACTIONS = 50
 
 
 # ----------------------------------------------------------------- the person
@@ -139,7 +137,7 @@ class Learner:
         """Arrange the blocks for the next interaction (calling it again returns the same)."""
         if self.pending is None:
             obs, info = self.env.reset(seed=0)  # Tower starts every interaction with the blocks at the robot
-            z = self.agent.latent(self._history(), info)
+            z = self._latent(info)
             plan, choice, explored = self._propose(obs, z)
             distances = np.clip(plan[0], 0.0, 1.0).astype(np.float64)
             self.pending = {"obs": obs, "z": z, "plan": distances[None, :], "choice": choice, "explored": explored}
@@ -154,21 +152,21 @@ class Learner:
         p = self.pending
         obs, info = self.env.build_person(p["plan"][0], tower)
         plan = p["plan"]
-        step = self.agent.run_interaction(self.env, obs, p["z"], policy=lambda _obs, t: plan[t])
-        assert step["info"]["tower"] == tower  # the env rebuilt exactly the person's tower
-        self._learn(step, info)
+        record = self.agent.run_interaction(self.env, obs, info, p["z"], policy=lambda _obs, t: plan[t])
+        assert record.info["tower"] == tower  # the env rebuilt exactly the person's tower
+        self._learn(record)
         self.interactions_done += 1
         self.pending = None
-        return float(step["rewards"].sum())
+        return record.total_reward
 
     # hooks
-    def _history(self) -> torch.Tensor:
+    def _latent(self, info: dict) -> torch.Tensor:
         raise NotImplementedError
 
     def _propose(self, obs: np.ndarray, z: torch.Tensor) -> tuple[np.ndarray, int | None, bool | None]:
         raise NotImplementedError
 
-    def _learn(self, step: dict, info: dict) -> None:
+    def _learn(self, record: InteractionRecord) -> None:
         raise NotImplementedError
 
     def _state(self) -> dict[str, Any]:
@@ -207,88 +205,61 @@ class TransferLearner(Learner):
     :meth:`~rili.agents.transfer.Transfer.choose` before the person builds and its
     :meth:`~rili.agents.transfer.Transfer.observe` after (so with a simulated person it
     reproduces ``Transfer``'s rewards exactly; ``tests/test_app.py`` checks that). The policy is
-    never used or changed.
+    never used or changed. Options: :class:`~rili.agents.transfer.TransferConfig`'s defaults,
+    as ``rili adapt`` uses them, with at most ``PERSON_BUFFER`` of the person's interactions kept.
     """
 
     condition = "transfer"
 
-    def __init__(self, agent: Agent, bank: TrajectoryBank, seed: int = 0, epsilon: float = EPSILON,
-                 explore_interactions: int = EXPLORE_INTERACTIONS, latent_updates: int | None = None) -> None:
+    def __init__(self, agent: Agent, bank: TrajectoryBank, seed: int = 0, config: TransferConfig | None = None) -> None:
         super().__init__(agent)
-        self.transfer = Transfer(agent, self.env, epsilon=epsilon, explore_interactions=explore_interactions,
-                                 latent_updates=latent_updates, seed=seed, bank=bank,
-                                 buffer_size=min(agent.config.buffer_size, PERSON_BUFFER))
+        config = TransferConfig.make(config, buffer_size=min(agent.config.buffer_size, PERSON_BUFFER))
+        self.transfer = Transfer(agent, self.env, config, seed=seed, bank=bank)
 
     @property
     def bank(self) -> TrajectoryBank:
         return self.transfer.bank
 
-    def _history(self) -> torch.Tensor:
-        return self.transfer.buffer.recent_history(self.agent.config.history)
+    def _latent(self, info):
+        return self.transfer.latent(info)
 
     def _propose(self, obs, z):
         choice, explored, _ = self.transfer.choose(z)
-        return self.bank.actions[choice].numpy().astype(np.float64), choice, explored
+        return self.transfer.plan(choice), choice, explored
 
-    def _learn(self, step, info):
-        self.transfer.observe(step, info)
+    def _learn(self, record):
+        self.transfer.observe(record)
 
     def _state(self):
-        a, t = self.agent, self.transfer
-        return {"encoder": a.encoder.state_dict(), "decoder": a.decoder.state_dict(),
-                "latent_opt": a.latent_opt.state_dict(), "buffer": t.buffer.state_dict(),
-                "rng": t.rng.bit_generator.state, "bank": dict(t.bank.__dict__),
-                "settings": {"epsilon": t.epsilon, "explore_interactions": t.explore_interactions,
-                             "latent_updates": t.latent_updates}}
+        return {"transfer": self.transfer.state_dict()}
 
     def _load_state(self, state):
-        a, t = self.agent, self.transfer
-        a.encoder.load_state_dict(state["encoder"])
-        a.decoder.load_state_dict(state["decoder"])
-        a.latent_opt.load_state_dict(state["latent_opt"])
-        t.buffer.load_state_dict(state["buffer"])
-        t.rng.bit_generator.state = state["rng"]
-        t.bank = TrajectoryBank(**state["bank"])  # the bank the session began with, whatever k-means says now
-        settings = state["settings"]
-        t.epsilon, t.explore_interactions = settings["epsilon"], settings["explore_interactions"]
-        t.latent_updates = settings["latent_updates"]
-        t.interactions_done = state["interactions"]
+        self.transfer.load_state_dict(state["transfer"])
 
 
 class AgentLearner(Learner):
     """SILI or RILI facing a person: the trained agent goes on learning exactly as ``Agent.learn`` does.
 
-    It samples its policy under the z its encoder predicts from the person's last k
-    interactions (the person's interactions form a new stream of its buffer, so no history
-    leaks in from training), stores each interaction in its buffer and takes
-    ``updates_per_step`` x H full updates after it.
+    The person's interactions form a new stream of the agent (:meth:`Agent.begin`, with this
+    person's seed: sessions with different seeds explore differently, and no history leaks in
+    from training). It acts by its training policy (:meth:`Agent.act`, sampling) under the z
+    its encoder predicts from the person's last k interactions, and :meth:`Agent.observe`
+    stores each interaction in its buffer and takes ``updates_per_step`` x H full updates.
     """
 
     def __init__(self, agent: Agent, seed: int = 0) -> None:
         super().__init__(agent)
         self.condition = agent.algorithm
-        # This person's own random streams: sessions with different seeds explore differently.
-        agent.rng = np.random.default_rng(seed)
-        agent.torch_rng = torch.Generator().manual_seed(seed)
-        agent.buffer.start_stream()
+        agent.begin(self.env, seed)
 
-    def _history(self) -> torch.Tensor:
-        return self.agent.buffer.recent_history(self.agent.config.history)
+    def _latent(self, info):
+        return self.agent.next_latent(info)
 
     def _propose(self, obs, z):
-        return self.agent.predict(obs, 0, z, deterministic=False)[None, :], None, None
+        return self.agent.act(obs, 0, z)[None, :], None, None
 
-    def _learn(self, step, info):
-        agent = self.agent
-        agent.buffer.add(step["obs"], step["next_obs"], step["actions"], step["rewards"], info["strategy"],
-                         info["partner"])
-        agent.interactions_done += 1
-        if agent.interactions_done > agent.config.warmup and agent.buffer.can_sample():
-            agent._update_credit += agent.config.updates_per_step * agent.horizon
-            n = int(agent._update_credit)
-            for _ in range(n):
-                agent._update()
-            agent._update_credit -= n
+    def _learn(self, record):
+        self.agent.observe(record)
 
     def _state(self):
         return {"agent": self.agent.state_dict()}
@@ -330,12 +301,10 @@ def load_agent(path: Path, device: str = "cpu") -> Agent:
     fresh ones, and the twin critic is mapped onto this rili's layout (:func:`portable_critic`),
     so the shipped models load whichever layout the code in use has.
     """
-    from rili.agents.agent import read_checkpoint
-
     state = read_checkpoint(path)
     config = {**state["config"], "device": device}
     agent = Agent(state["env"], state["algorithm"], seed=state["seed"], env_kwargs=state["env_kwargs"], **config)
-    fresh = {name: module.state_dict() for name, module in agent._modules().items()}
+    fresh = {name: module.state_dict() for name, module in agent.modules().items()}
     modules = dict(state["modules"])
     if set(modules["critic"]) != set(fresh["critic"]):
         modules["critic_opt"] = fresh["critic_opt"]  # its moments are laid out like the old critic
@@ -384,8 +353,6 @@ class Models:
     def _find(self) -> dict[str, Path]:
         single = self.model_dir / "checkpoint.pt"
         if single.exists():
-            from rili.agents.agent import read_checkpoint
-
             state = read_checkpoint(single)
             found = {state["algorithm"]: single} if state["algorithm"] in CONDITIONS else {}
             if state["config"]["latent"] == "learned":
@@ -447,14 +414,14 @@ class Models:
 def make_bank(agent: Agent) -> TrajectoryBank:
     """RILI-Transfer's bank for ``agent``: k-means over its buffer, seed 0 (a property of the model,
     the same for every session)."""
-    return build_bank(agent.buffer, BANK_SIZE, seed=0)
+    return build_bank(agent.buffer, TransferConfig().bank_size, seed=0)
 
 
 def save_bank(bank: TrajectoryBank, path: Path) -> None:
     """Store a bank beside its model (``pretrain`` does, so the server need not run k-means)."""
     from rili.io import atomic_torch_save
 
-    atomic_torch_save({"format": BANK_FORMAT, **bank.__dict__}, path)
+    atomic_torch_save({"format": BANK_FORMAT, **bank.state_dict()}, path)
 
 
 def load_bank(path: Path) -> TrajectoryBank | None:
@@ -464,7 +431,7 @@ def load_bank(path: Path) -> TrajectoryBank | None:
     state = torch.load(path, map_location="cpu", weights_only=False)
     if not isinstance(state, dict) or state.pop("format", None) != BANK_FORMAT:
         raise ValueError(f"{path} is not a RILI-Transfer bank ({BANK_FORMAT})")
-    return TrajectoryBank(**state)
+    return TrajectoryBank.from_state_dict(state)
 
 
 def tower_names(tower: Sequence[int]) -> list[str]:
@@ -473,7 +440,7 @@ def tower_names(tower: Sequence[int]) -> list[str]:
 
 
 def simulate_person(learner: Learner, rule: str = "ends-in", interactions: int = 35, seed: int = 0,
-                    closeness: float = 0.1) -> list[float]:
+                    closeness: float = DEFAULT_CLOSENESS) -> list[float]:
     """Play ``learner`` against a scripted person who builds by ``rule`` (a name of ``FILL_ORDERS``).
 
     The person is Tower's simulated human (choosing at random among blocks closer together
