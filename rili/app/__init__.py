@@ -10,7 +10,7 @@ interaction. Pieces:
 - :mod:`rili.app.store` — SQLite: sessions, interactions, the learner's state, CSV export.
 - :mod:`rili.app.server` — the FastAPI app and its JSON API; ``static/`` holds the page.
 - :mod:`rili.app.pretrain` — makes the Tower models shipped in ``rili/models/tower``.
-- :mod:`rili.app.cli` — ``rili app`` and ``rili app export``.
+- :mod:`rili.commands.app` — ``rili app`` and ``rili app export``.
 """
 
 CONDITIONS = ("transfer", "sili", "rili")

@@ -1,4 +1,4 @@
-"""``rili app`` (serve the page) and ``rili app export`` (the database as CSV)."""
+"""``rili app`` (serve the page, see :mod:`rili.app`) and ``rili app export`` (the database as CSV)."""
 
 from __future__ import annotations
 
@@ -6,9 +6,10 @@ import argparse
 
 from rili.app import CONDITIONS  # not rili.app.learner: `rili --help` stays light
 
+HELP = "a browser app in which you build the towers and the robot adapts (Tower)"
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The arguments of ``rili app``."""
     parser.add_argument("action", nargs="?", default="serve", choices=("serve", "export"),
                         help="serve the app (default), or export the database to CSV")
     parser.add_argument("--model", metavar="DIR",
@@ -22,8 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", help="export: the CSV to write (default results.csv)")
 
 
-def cmd_app(args: argparse.Namespace) -> int:
-    """Run ``rili app`` / ``rili app export``."""
+def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     if args.action == "export":

@@ -6,7 +6,7 @@
 - :mod:`~rili.experiments.user_study` — the user study with simulated participants;
 - :mod:`~rili.experiments.stats` — the ANOVAs and post-hoc tests;
 - :mod:`~rili.experiments.budgets` — ``smoke``, ``quick``, ``paper``;
-- :mod:`~rili.experiments.runs` — checkpointed trainings, Ray.
+- :mod:`~rili.experiments.runs` — trainings and evaluations as tasks, run in-process or through Ray.
 
 Example::
 
@@ -16,13 +16,10 @@ Example::
 
 from __future__ import annotations
 
-import argparse
 import os
-import shlex
-import sys
 from typing import Any
 
-from rili.experiments.budgets import BUDGETS, get_budget
+from rili.experiments.budgets import get_budget
 
 EXPERIMENTS = ("changing-partners", "new-partner", "user-study")
 
@@ -49,25 +46,4 @@ def run_experiment(name: str, budget: str = "quick", seeds: int | None = None, j
     return modules[name].run(b, n_seeds, ctx, command=command)
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The arguments of ``rili experiment``."""
-    parser.add_argument("name", choices=EXPERIMENTS, help="which experiment")
-    parser.add_argument("--budget", default="quick", choices=list(BUDGETS),
-                        help="smoke (tests, < 3 min), quick (< 30 min on 2 cores), paper (the paper's scale)")
-    parser.add_argument("--seeds", type=int, help="training seeds per method (default: the budget's)")
-    parser.add_argument("--jobs", type=int, default=1, help="parallel trainings through Ray (1: in this process)")
-    parser.add_argument("--ray-address", help="a Ray cluster to run on (e.g. ray://host:10001 or auto)")
-    parser.add_argument("--out", help="the experiment's folder (default results/BUDGET/NAME)")
-    parser.add_argument("--runs", help="where trainings live, shared by the experiments (default OUT/../runs)")
-
-
-def cmd_experiment(args: argparse.Namespace) -> int:
-    """``rili experiment``: run it and print where the results are."""
-    command = "rili " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:] else ""
-    paths = run_experiment(args.name, budget=args.budget, seeds=args.seeds, jobs=args.jobs,
-                           ray_address=args.ray_address, out=args.out, runs=args.runs, command=command)
-    print(f"{args.name}: wrote {paths['csv']}, {paths['stats']} and the figure beside them")
-    return 0
-
-
-__all__ = ["EXPERIMENTS", "run_experiment", "add_arguments", "cmd_experiment"]
+__all__ = ["EXPERIMENTS", "run_experiment"]

@@ -1,0 +1,54 @@
+"""``rili adapt``: adapt a trained run to a new partner (see :mod:`rili.agents.adapt`)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+HELP = "adapt a trained run to a new partner (RILI-Transfer, -Scratch, -Resume)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from rili.agents.adapt import METHODS
+    from rili.agents.transfer import TransferConfig
+
+    defaults = TransferConfig()
+    parser.add_argument("run", help="run directory (or checkpoint file) of the trained agent")
+    parser.add_argument("--partner", required=True, help="the new partner, e.g. new")
+    parser.add_argument("--method", required=True, help=f"one of {', '.join(METHODS)}")
+    parser.add_argument("--interactions", type=int, default=500)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", help="where to write (default RUN/adapt-PARTNER-METHOD-sSEED)")
+    parser.add_argument("--bank-size", type=int, default=defaults.bank_size,
+                        help=f"transfer: trajectories in the bank (d, default {defaults.bank_size})")
+    parser.add_argument("--epsilon", type=float, default=defaults.epsilon,
+                        help=f"transfer: initial exploration probability (default {defaults.epsilon})")
+    parser.add_argument("--explore-interactions", type=int, default=defaults.explore_interactions,
+                        help=f"transfer: interactions over which epsilon decays to 0 (default "
+                             f"{defaults.explore_interactions})")
+    parser.add_argument("--replay", type=float, default=defaults.replay,
+                        help="transfer: fraction of each encoder/decoder batch replayed from the original partners")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    from rili.agents import Agent
+    from rili.agents.adapt import METHODS, adapt
+
+    if args.method not in METHODS:
+        raise ValueError(f"unknown method {args.method!r}; accepted: {', '.join(METHODS)}")
+    run_path = Path(args.run)
+    agent = Agent.load(run_path)
+    run_dir = run_path if run_path.is_dir() else run_path.parent
+    out = Path(args.out) if args.out else run_dir / f"adapt-{args.partner}-{args.method}-s{args.seed}"
+    options = ({"bank_size": args.bank_size, "epsilon": args.epsilon,
+                "explore_interactions": args.explore_interactions, "replay": args.replay}
+               if args.method == "transfer" else {})
+    print(f"adapting {agent.algorithm} on {agent.env_name} to partner {args.partner} by {args.method}: "
+          f"{args.interactions} interactions, into {out}")
+    result = adapt(agent, args.partner, args.method, interactions=args.interactions, seed=args.seed, out=out,
+                   progress=not args.no_progress, **options)
+    r = result.rewards
+    print(f"done in {result.seconds:.0f} s: mean reward {r.mean():.1f} (first 50: {r[:50].mean():.1f}, "
+          f"last 50: {r[-50:].mean():.1f}); {out / 'rewards.csv'}, {out / 'rewards.png'}, {out / 'checkpoint.pt'}")
+    return 0

@@ -1,0 +1,23 @@
+"""``rili demo``: the README's first command (see :mod:`rili.demo`)."""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = "a short RILI training on Circle, ending in a plot and a GIF"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", default="demo", help="where to write (default ./demo)")
+    p.add_argument("--interactions", type=int, default=600)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-progress", action="store_true")
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from rili.demo import run_demo
+
+    run_demo(out=Path(args.out), interactions=args.interactions, seed=args.seed, progress=not args.no_progress)
+    return 0

@@ -1,0 +1,33 @@
+"""``rili experiment``: reproduce one of the paper's experiments (see :mod:`rili.experiments`)."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+
+HELP = "reproduce one of the paper's experiments (figure, CSV, stats.md)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from rili.experiments import EXPERIMENTS
+    from rili.experiments.budgets import BUDGETS
+
+    parser.add_argument("name", choices=EXPERIMENTS, help="which experiment")
+    parser.add_argument("--budget", default="quick", choices=list(BUDGETS),
+                        help="smoke (tests, < 3 min), quick (< 30 min on 2 cores), paper (the paper's scale)")
+    parser.add_argument("--seeds", type=int, help="training seeds per method (default: the budget's)")
+    parser.add_argument("--jobs", type=int, default=1, help="parallel trainings through Ray (1: in this process)")
+    parser.add_argument("--ray-address", help="a Ray cluster to run on (e.g. ray://host:10001 or auto)")
+    parser.add_argument("--out", help="the experiment's folder (default results/BUDGET/NAME)")
+    parser.add_argument("--runs", help="where trainings live, shared by the experiments (default OUT/../runs)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from rili.experiments import run_experiment
+
+    command = "rili " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:] else ""
+    paths = run_experiment(args.name, budget=args.budget, seeds=args.seeds, jobs=args.jobs,
+                           ray_address=args.ray_address, out=args.out, runs=args.runs, command=command)
+    print(f"{args.name}: wrote {paths['csv']}, {paths['stats']} and the figure beside them")
+    return 0

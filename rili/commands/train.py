@@ -1,0 +1,101 @@
+"""``rili train``: train an agent into a run directory, or ``--resume`` one (see :mod:`rili.runs`)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any, Sequence
+
+from rili.commands import CLIError
+
+HELP = "train an agent (or --resume a killed run)"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from rili.agents.config import ALGORITHMS
+    from rili.envs import ENVIRONMENTS
+
+    p.add_argument("env", nargs="?", help=f"one of {', '.join(ENVIRONMENTS)}")
+    p.add_argument("algorithm", nargs="?", help=f"one of {', '.join(ALGORITHMS)}")
+    p.add_argument("--interactions", type=int, help="total interactions to train for (default 1000)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--partners", nargs="+", metavar="NAME", help="the partner pool (default: the env's training partners)")
+    p.add_argument("--switch-prob", type=float, help="probability of a partner switch after each interaction (0.01)")
+    p.add_argument("--device", help="cpu or cuda (default cpu; the same as --set device=...)")
+    p.add_argument("--out", help="run directory (default runs/ENV-ALGO-sSEED)")
+    p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its last checkpoint")
+    p.add_argument("--checkpoint-every", type=int, metavar="M",
+                   help="interactions between checkpoints (default 100; on --resume, the run's)")
+    p.add_argument("--set", nargs="+", metavar="KEY=VALUE", help="agent parameters, e.g. --set batch_size=64 lr=1e-3")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def parse_value(text: str) -> Any:
+    """A ``--set`` value: JSON if it parses (numbers, true, null, lists), else the string itself."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def overrides(pairs: Sequence[str] | None) -> dict[str, Any]:
+    """``--set KEY=VALUE ...`` as a dict."""
+    out = {}
+    for pair in pairs or []:
+        if "=" not in pair:
+            raise CLIError(f"--set takes KEY=VALUE, got {pair!r}")
+        key, value = pair.split("=", 1)
+        out[key.strip()] = parse_value(value)
+    return out
+
+
+def agent_config(args: argparse.Namespace) -> dict[str, Any]:
+    """The agent's overrides: ``--set``, and ``--device`` (refused if it contradicts ``--set device=``)."""
+    config = overrides(args.set)
+    if args.device is not None:
+        if "device" in config and config["device"] != args.device:
+            raise CLIError(f"--device {args.device} and --set device={config['device']} disagree: give one of them")
+        config["device"] = args.device
+    return config
+
+
+def env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    kwargs: dict[str, Any] = {}
+    if args.partners:
+        kwargs["partners"] = list(args.partners)
+    if args.switch_prob is not None:
+        kwargs["switch_prob"] = args.switch_prob
+    return kwargs
+
+
+def run(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from rili import runs
+
+    if args.resume:
+        out = Path(args.resume)
+        if not (out / runs.RUN_FILE).exists():
+            raise CLIError(f"{out} holds no {runs.RUN_FILE}: not a run directory made by `rili train --out`")
+        spec = runs.read_run(out)
+        changes: dict[str, Any] = {}
+        if args.interactions is not None:
+            changes["interactions"] = args.interactions
+        if args.checkpoint_every is not None:
+            changes["checkpoint_every"] = args.checkpoint_every
+        spec = dataclasses.replace(spec, **changes)
+    else:
+        if args.env is None or args.algorithm is None:
+            raise CLIError("train needs ENV and ALGO (or --resume DIR)")
+        spec = runs.RunSpec(env=args.env, algorithm=args.algorithm, seed=args.seed,
+                            interactions=args.interactions if args.interactions is not None else 1000,
+                            env_kwargs=env_kwargs(args), config=agent_config(args),
+                            checkpoint_every=args.checkpoint_every if args.checkpoint_every is not None else 100)
+        spec.make_agent()  # validates everything before anything is written
+        out = Path(args.out) if args.out else Path("runs") / spec.name
+        if (out / "checkpoint.pt").exists():
+            raise CLIError(f"{out} already holds a run: continue it with --resume {out}, or choose another --out")
+    agent = runs.train(spec, out, progress=not args.no_progress, report=print)
+    print(f"done: {agent.interactions_done} interactions; checkpoint {out / 'checkpoint.pt'}; log {out / 'progress.csv'}")
+    return 0

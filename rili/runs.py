@@ -1,0 +1,137 @@
+"""A training in a run directory: what ``rili train`` and the experiments both use.
+
+A run directory holds ``run.json`` (the training, :class:`RunSpec`: environment, algorithm,
+seed, total interactions, environment arguments, the agent's whole configuration and the
+checkpoint interval), the agent's ``checkpoint.pt`` (written every ``checkpoint_every``
+interactions), ``progress.csv`` and TensorBoard events, and ``trained.json`` once the
+training reached its interactions. :func:`train` trains a spec into a directory, continuing
+the checkpoint there, so a killed training resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Callable
+
+from rili.io import atomic_write_json, plain
+
+RUN_FILE = "run.json"
+TRAINED_FILE = "trained.json"  # written once training reached its interactions
+CHECKPOINT_FILE = "checkpoint.pt"
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One training, as ``run.json`` records it.
+
+    Attributes:
+        env, algorithm, seed: the Agent's.
+        interactions: total training interactions.
+        env_kwargs: the training environment's arguments (e.g. ``switch_prob``).
+        config: :class:`~rili.agents.config.AgentConfig` overrides (``run.json`` holds the
+            whole configuration they resolve to).
+        checkpoint_every: interactions between checkpoints.
+    """
+
+    env: str
+    algorithm: str
+    seed: int
+    interactions: int
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    config: dict[str, Any] = field(default_factory=dict)
+    checkpoint_every: int = 100
+
+    @property
+    def name(self) -> str:
+        return f"{self.env}-{self.algorithm}-s{self.seed}"
+
+    def make_agent(self) -> Any:
+        """A new, untrained Agent of this training (ValueError for anything invalid)."""
+        from rili.agents import Agent
+
+        return Agent(self.env, self.algorithm, seed=self.seed, env_kwargs=dict(self.env_kwargs), **self.config)
+
+    def record(self) -> dict[str, Any]:
+        """What ``run.json`` holds: these fields, with ``config`` resolved to the whole configuration."""
+        return plain({**{f.name: getattr(self, f.name) for f in fields(RunSpec)},
+                      "config": resolved_config(self.algorithm, self.config)})
+
+
+def resolved_config(algorithm: str, config: dict[str, Any]) -> dict[str, Any]:
+    """The whole agent configuration that ``config`` (overrides, or a whole one) resolves to."""
+    from rili.agents.config import make_config
+
+    return plain(make_config(algorithm, **config).to_dict())
+
+
+def read_run(run_dir: str | os.PathLike) -> RunSpec:
+    """The :class:`RunSpec` recorded in ``run_dir/run.json``."""
+    path = Path(run_dir) / RUN_FILE
+    if not path.exists():
+        raise FileNotFoundError(f"{run_dir} holds no {RUN_FILE}: not a run directory")
+    run = json.loads(path.read_text())
+    known = {f.name for f in fields(RunSpec)}
+    return RunSpec(**{k: v for k, v in run.items() if k in known})
+
+
+def check_run_dir(spec: RunSpec, run_dir: str | os.PathLike) -> None:
+    """Raise ValueError if ``run_dir`` holds a training other than ``spec``'s.
+
+    The same training is the same environment, algorithm, seed, environment arguments and
+    resolved configuration (``checkpoint_every`` does not change what is learned). Asked for
+    more interactions than recorded, it is the same training, continued; fewer is an error.
+    """
+    have, wanted = read_run(run_dir), spec
+    diff = [k for k in ("env", "algorithm", "seed", "env_kwargs")
+            if plain(getattr(have, k)) != plain(getattr(wanted, k))]
+    if resolved_config(have.algorithm, have.config) != resolved_config(wanted.algorithm, wanted.config):
+        diff.append("config")
+    if have.interactions > wanted.interactions:
+        diff.append("interactions")
+    if diff:
+        raise ValueError(f"{run_dir} holds another training (differs in {', '.join(diff)}); "
+                         "use another --out (or delete it) to train this one")
+
+
+def is_trained(spec: RunSpec, run_dir: str | os.PathLike) -> bool:
+    """Whether ``run_dir`` holds ``spec``'s training, finished (ValueError if it holds another one)."""
+    run_dir = Path(run_dir)
+    if not ((run_dir / CHECKPOINT_FILE).exists() and (run_dir / RUN_FILE).exists()):
+        return False
+    check_run_dir(spec, run_dir)
+    marker = run_dir / TRAINED_FILE
+    return marker.exists() and json.loads(marker.read_text())["interactions"] >= spec.interactions
+
+
+def train(spec: RunSpec, run_dir: str | os.PathLike, progress: bool = False,
+          report: Callable[[str], None] | None = None) -> Any:
+    """Train ``spec`` into ``run_dir``, continuing the checkpoint there; return the trained Agent.
+
+    Raises ValueError if ``run_dir`` holds a different training (another budget, say).
+    ``report``, if given, is told what is about to happen in one line.
+    """
+    from rili.agents import Agent
+
+    run_dir = Path(run_dir)
+    if (run_dir / RUN_FILE).exists():
+        check_run_dir(spec, run_dir)
+    checkpoint = run_dir / CHECKPOINT_FILE
+    agent = Agent.load(checkpoint) if checkpoint.exists() else spec.make_agent()
+    atomic_write_json(run_dir / RUN_FILE, spec.record())
+    remaining = max(0, spec.interactions - agent.interactions_done)
+    if report is not None:
+        report(f"training {agent.algorithm} on {agent.env_name}: interactions {agent.interactions_done} -> "
+               f"{spec.interactions}, into {run_dir}")
+    started = time.perf_counter()
+    if remaining > 0:
+        agent.learn(remaining, progress=progress, log_dir=run_dir, checkpoint_every=spec.checkpoint_every)
+    atomic_write_json(run_dir / TRAINED_FILE, {"interactions": agent.interactions_done,
+                                               "seconds_last_session": time.perf_counter() - started})
+    return agent
+
+
+__all__ = ["RUN_FILE", "TRAINED_FILE", "RunSpec", "check_run_dir", "is_trained", "read_run", "resolved_config", "train"]
