@@ -46,3 +46,34 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
 
 def atomic_write_json(path: str | os.PathLike, obj: Any) -> Path:
     return atomic_write_text(path, json.dumps(obj, indent=2, default=str) + "\n")
+
+
+# ------------------------------------------------------ results kept on disk
+def plain(obj: Any) -> Any:
+    """``obj`` as it reads back from JSON (tuples become lists), so that settings compare equal."""
+    return json.loads(json.dumps(obj, default=str))
+
+
+def read_if_matching(path: str | os.PathLike, match: dict[str, Any]) -> dict[str, Any] | None:
+    """The JSON object stored at ``path`` if it holds every entry of ``match`` with equal values, else None."""
+    path = Path(path)
+    if not path.exists():
+        return None
+    stored = json.loads(path.read_text())
+    wanted = plain(match)
+    return stored if all(stored.get(key) == value for key, value in wanted.items()) else None
+
+
+def reuse_or_compute(path: str | os.PathLike, match: dict[str, Any],
+                     compute: Callable[[], dict[str, Any]]) -> dict[str, Any]:
+    """A result kept on disk: what ``path`` holds if it was made with ``match`` (see
+    :func:`read_if_matching`); otherwise ``compute()``, written atomically with ``match`` beside it.
+
+    An experiment's finished pieces survive a kill and are skipped by a rerun, and a change of
+    settings (another budget, another seed) recomputes them instead of reusing stale ones.
+    """
+    stored = read_if_matching(path, match)
+    if stored is None:
+        stored = {**plain(match), **compute()}
+        atomic_write_json(path, stored)
+    return stored

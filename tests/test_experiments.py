@@ -159,7 +159,8 @@ def test_simulated_participant_keeps_its_rule_and_sometimes_slips():
 def test_study_columns_are_the_apps_export_columns():
     from rili.experiments.user_study import STUDY_COLUMNS
 
-    store = pytest.importorskip("rili.app.store")
+    from rili.app import store
+
     assert STUDY_COLUMNS == store.EXPORT_COLUMNS
 
 
@@ -202,17 +203,17 @@ def test_study_analysis_names_missing_columns():
 
 # --------------------------------------------------------------- checkpointing
 def test_a_run_directory_refuses_another_training(tmp_path):
-    from rili.experiments.runs import TrainSpec, train_and_evaluate
+    from rili.experiments.runs import TrainSpec, TrainTask
 
     smoke = BUDGETS["smoke"]
     spec = TrainSpec("circle", "sac", 0, 8, {"switch_prob": 0.01}, dict(smoke.agent), 4, ("dynamics1",), 2)
-    first = train_and_evaluate(spec, str(tmp_path))
+    first = TrainTask(spec, str(tmp_path))()
     assert len(first["costs"]["dynamics1"]) == 2
-    again = train_and_evaluate(spec, str(tmp_path))
+    again = TrainTask(spec, str(tmp_path))()
     assert again["skipped"] and again["costs"] == first["costs"]
     other = TrainSpec("circle", "sac", 0, 8, {"switch_prob": 0.01}, {**smoke.agent, "hidden": 8}, 4, ("dynamics1",), 2)
     with pytest.raises(ValueError, match="another training"):
-        train_and_evaluate(other, str(tmp_path))
+        TrainTask(other, str(tmp_path))()
 
 
 # ------------------------------------------------------------------ end to end
@@ -249,7 +250,6 @@ def test_changing_partners_end_to_end(smoke_dir):
 
 @pytest.mark.slow
 def test_new_partner_end_to_end(smoke_dir):
-    pytest.importorskip("rili.agents.transfer")
     from rili.experiments.new_partner import METHODS, analyse_csv
 
     out = smoke_dir / "new-partner"
@@ -266,7 +266,6 @@ def test_new_partner_end_to_end(smoke_dir):
 
 @pytest.mark.slow
 def test_user_study_end_to_end(smoke_dir):
-    pytest.importorskip("rili.agents.transfer")
     from rili.experiments.user_study import STUDY_COLUMNS, analyse_csv
 
     out = smoke_dir / "user-study"
@@ -286,13 +285,12 @@ def test_user_study_end_to_end(smoke_dir):
 @pytest.mark.slow
 def test_ray_with_two_local_workers_gives_the_in_process_results(tmp_path):
     pytest.importorskip("ray")
-    from rili.experiments.common import apply
-    from rili.experiments.runs import TrainSpec, run_tasks, train_and_evaluate
+    from rili.experiments.runs import TrainSpec, TrainTask, run_tasks
 
     smoke = BUDGETS["smoke"]
     specs = [TrainSpec("circle", algorithm, 0, 10, {"switch_prob": 0.01}, dict(smoke.agent), 5, ("dynamics1",), 3)
              for algorithm in ("sac", "rili")]
-    local = run_tasks(apply, [(train_and_evaluate, s, str(tmp_path / "local")) for s in specs], jobs=1)
-    remote = run_tasks(apply, [(train_and_evaluate, s, str(tmp_path / "ray")) for s in specs], jobs=2)
+    local = run_tasks([TrainTask(s, str(tmp_path / "local")) for s in specs], jobs=1)
+    remote = run_tasks([TrainTask(s, str(tmp_path / "ray")) for s in specs], jobs=2)
     assert [r["costs"] for r in remote] == [r["costs"] for r in local]
     assert all((tmp_path / "ray" / s.name / "checkpoint.pt").exists() for s in specs)

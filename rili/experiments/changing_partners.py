@@ -27,8 +27,8 @@ for comparison.
 
 from __future__ import annotations
 
-import json
 import math
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -37,9 +37,9 @@ import pandas as pd
 
 from rili.experiments import stats
 from rili.experiments.budgets import Budget, PlannerSettings
-from rili.experiments.common import Context, apply, footer, pyplot, save_figure, write_csv
-from rili.experiments.runs import TrainSpec, run_tasks, train_and_evaluate
-from rili.io import atomic_write_json, atomic_write_text
+from rili.experiments.common import Context, footer, pyplot, save_figure, write_csv
+from rili.experiments.runs import TrainSpec, TrainTask, run_tasks
+from rili.io import atomic_write_text, reuse_or_compute
 
 NAME = "changing-partners"
 ENVS = ("circle", "driving", "robot")
@@ -60,21 +60,25 @@ def train_specs(budget: Budget, seeds: int, envs: tuple[str, ...] = ENVS,
             for env in envs for method in methods for seed in range(seeds)]
 
 
-def upper_bound_task(env: str, partner: str, settings: PlannerSettings, out_dir: str) -> list[float]:
-    """The planner's costs against ``partner``, cached in ``out_dir/upper-bound/<env>-<partner>.json``."""
-    from dataclasses import asdict
+@dataclass(frozen=True)
+class UpperBoundTask:
+    """The planner's costs against ``partner``, kept in ``out_dir/upper-bound/<env>-<partner>.json``."""
 
-    from rili.experiments.planner import plan_costs
+    env: str
+    partner: str
+    settings: PlannerSettings
+    out_dir: str
 
-    path = Path(out_dir) / "upper-bound" / f"{env}-{partner}.json"
-    wanted = json.loads(json.dumps({"settings": asdict(settings), "seed": EVAL_SEED}))
-    if path.exists():
-        stored = json.loads(path.read_text())
-        if {k: stored.get(k) for k in wanted} == wanted:
-            return stored["costs"]
-    costs = plan_costs(env, partner, settings, env_kwargs={}, seed=EVAL_SEED)
-    atomic_write_json(path, {**wanted, "costs": costs})
-    return costs
+    def describe(self) -> str:
+        return f"upper bound {self.env} {self.partner}"
+
+    def __call__(self) -> list[float]:
+        from rili.experiments.planner import plan_costs
+
+        path = Path(self.out_dir) / "upper-bound" / f"{self.env}-{self.partner}.json"
+        match = {"settings": asdict(self.settings), "seed": EVAL_SEED}
+        return reuse_or_compute(path, match, lambda: {"costs": plan_costs(
+            self.env, self.partner, self.settings, env_kwargs={}, seed=EVAL_SEED)})["costs"]
 
 
 def run(budget: Budget, seeds: int, ctx: Context, command: str = "") -> dict[str, Any]:
@@ -82,32 +86,25 @@ def run(budget: Budget, seeds: int, ctx: Context, command: str = "") -> dict[str
     specs = train_specs(budget, seeds)
     # Longest first, so parallel workers finish together: Robot, then by interactions.
     specs.sort(key=lambda s: (s.env != "robot", -s.interactions))
-    tasks: list[tuple] = [(train_and_evaluate, spec, str(ctx.runs)) for spec in specs]
-    tasks += [(upper_bound_task, env, partner, budget.planner[env], str(ctx.out)) for env in ENVS for partner in DYNAMICS]
-
-    def describe(task: tuple) -> str:
-        if task[0] is train_and_evaluate:
-            return f"train+evaluate {task[1].name}"
-        return f"upper bound {task[1]} {task[2]}"
-
-    results = run_tasks(apply, tasks, jobs=ctx.jobs, address=ctx.address, describe=describe)
+    trainings = [TrainTask(spec, str(ctx.runs)) for spec in specs]
+    bounds = [UpperBoundTask(env, partner, budget.planner[env], str(ctx.out)) for env in ENVS for partner in DYNAMICS]
+    results = run_tasks([*trainings, *bounds], jobs=ctx.jobs, address=ctx.address)
+    trained, planned = results[:len(trainings)], results[len(trainings):]
     rows, bound_rows = [], []
-    for task, result in zip(tasks, results):
-        if task[0] is train_and_evaluate:
-            for dynamics, costs in result["costs"].items():
-                rows += [{"env": result["env"], "method": result["algorithm"], "dynamics": dynamics,
-                          "seed": result["seed"], "interaction": i + 1, "cost": c} for i, c in enumerate(costs)]
-        else:
-            env, partner = task[1], task[2]
-            bound_rows += [{"env": env, "dynamics": partner, "interaction": i + 1, "cost": c}
-                           for i, c in enumerate(result)]
+    for result in trained:
+        for dynamics, costs in result["costs"].items():
+            rows += [{"env": result["env"], "method": result["algorithm"], "dynamics": dynamics,
+                      "seed": result["seed"], "interaction": i + 1, "cost": c} for i, c in enumerate(costs)]
+    for task, costs in zip(bounds, planned):
+        bound_rows += [{"env": task.env, "dynamics": task.partner, "interaction": i + 1, "cost": c}
+                       for i, c in enumerate(costs)]
     frame = pd.DataFrame(rows).sort_values(["env", "method", "dynamics", "seed", "interaction"])
     bound = pd.DataFrame(bound_rows)
     write_csv(frame, ctx.out / f"{NAME}.csv")
     write_csv(bound, ctx.out / "upper-bound.csv")
     plot(frame, bound, ctx.out / NAME)
     report = analyse(frame, bound)
-    wall = {r["name"]: round(r["seconds"], 1) for r in results if isinstance(r, dict)}
+    wall = {r["name"]: round(r["seconds"], 1) for r in trained}
     text = (f"# Experiment 1: changing partners (budget `{budget.name}`, {seeds} seed(s))\n\n"
             f"Training interactions: {budget.train_interactions}; agent overrides: `{budget.agent}`; "
             f"evaluation interactions per dynamics: {budget.eval_interactions}.\n\n{report}"

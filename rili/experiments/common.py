@@ -8,7 +8,7 @@ import platform
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import pandas as pd
 
@@ -82,7 +82,3 @@ def footer(ctx: Context, command: str) -> str:
     return (f"\n## Provenance\n\n- command: `{command}`\n- wall time of this invocation: {ctx.elapsed():.0f} s "
             f"(work already on disk is skipped, so a rerun is faster)\n- machine: {machine()}\n")
 
-
-def apply(fn: Callable[..., Any], *args: Any) -> Any:
-    """``fn(*args)``: lets one task list mix kinds of task (Ray pickles ``fn`` by reference)."""
-    return fn(*args)

@@ -2,7 +2,7 @@
 
 The RILI agents of experiment 1 (trained on Dynamics 1-3) meet each environment's ``new``
 partner for ``adapt_interactions`` interactions (the paper: 500), ``adapt_runs`` runs per
-method (the paper: 5), by :func:`rili.agents.transfer.adapt`. Run r starts from the RILI
+method (the paper: 5), by :func:`rili.agents.adapt.adapt`. Run r starts from the RILI
 agent of seed ``r mod seeds`` and seeds its adaptation with r.
 
 Outputs in the experiment folder: ``new-partner.csv`` (``env, method, run, agent_seed,
@@ -14,8 +14,8 @@ by a rerun once finished.
 
 from __future__ import annotations
 
-import json
 import warnings
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -25,9 +25,9 @@ import pandas as pd
 from rili.experiments import stats
 from rili.experiments.budgets import Budget
 from rili.experiments.changing_partners import ENVS, train_specs
-from rili.experiments.common import Context, apply, footer, pyplot, save_figure, write_csv
-from rili.experiments.runs import run_tasks, train_and_evaluate
-from rili.io import atomic_write_json, atomic_write_text
+from rili.experiments.common import Context, footer, pyplot, save_figure, write_csv
+from rili.experiments.runs import TrainTask, run_tasks
+from rili.io import atomic_write_text, reuse_or_compute
 from rili.plots import running_mean
 
 NAME = "new-partner"
@@ -37,48 +37,59 @@ PARTNER = "new"
 DONE_FILE = "done.json"
 
 
-def adapt_task(run_dir: str, method: str, interactions: int, seed: int, out_dir: str,
-               options: dict[str, Any]) -> list[float]:
-    """Adapt the agent in ``run_dir`` to the new partner; the rewards (cached in ``out_dir``)."""
-    from rili.agents import Agent
-    from rili.agents.transfer import adapt
+@dataclass(frozen=True)
+class AdaptTask:
+    """Adapt the agent in ``run_dir`` to the new partner by ``method``; its rewards, kept in ``out_dir``.
 
-    out = Path(out_dir)
-    settings = json.loads(json.dumps({"run": str(run_dir), "method": method, "interactions": interactions,
-                                      "seed": seed, "options": options if method == "transfer" else {}}))
-    done = out / DONE_FILE
-    if done.exists():
-        stored = json.loads(done.read_text())
-        if stored.get("settings") == settings:
-            return stored["rewards"]
-    agent = Agent.load(Path(run_dir) / "checkpoint.pt")
-    result = adapt(agent, PARTNER, method, interactions=interactions, seed=seed, out=out, progress=False,
-                   **(options if method == "transfer" else {}))
-    rewards = [float(r) for r in result.rewards]
-    atomic_write_json(done, {"settings": settings, "rewards": rewards, "seconds": result.seconds})
-    return rewards
+    ``env`` and ``run`` (the run's number) only label the results.
+    """
+
+    env: str
+    method: str
+    run: int
+    run_dir: str
+    interactions: int
+    out_dir: str
+    options: dict[str, Any] = field(default_factory=dict)  # RILI-Transfer's (transfer only)
+
+    @property
+    def seed(self) -> int:
+        return self.run  # run r seeds its adaptation with r
+
+    def describe(self) -> str:
+        return f"adapt {Path(self.out_dir).name}"
+
+    def __call__(self) -> list[float]:
+        from rili.agents import Agent
+        from rili.agents.adapt import adapt
+
+        options = self.options if self.method == "transfer" else {}
+        match = {"settings": {"run": str(self.run_dir), "method": self.method, "interactions": self.interactions,
+                              "seed": self.seed, "options": options}}
+
+        def compute() -> dict[str, Any]:
+            agent = Agent.load(Path(self.run_dir) / "checkpoint.pt")
+            result = adapt(agent, PARTNER, self.method, interactions=self.interactions, seed=self.seed,
+                           out=self.out_dir, progress=False, **options)
+            return {"rewards": [float(r) for r in result.rewards], "seconds": result.seconds}
+
+        return reuse_or_compute(Path(self.out_dir) / DONE_FILE, match, compute)["rewards"]
 
 
 def run(budget: Budget, seeds: int, ctx: Context, command: str = "") -> dict[str, Any]:
     """Make sure experiment 1's RILI agents exist (training any that are missing), adapt, report."""
     specs = train_specs(budget, seeds, methods=("rili",))
-    trained = run_tasks(apply, [(train_and_evaluate, spec, str(ctx.runs)) for spec in specs], jobs=ctx.jobs,
-                        address=ctx.address, describe=lambda t: f"RILI agent {t[1].name}")
+    trained = run_tasks([TrainTask(spec, str(ctx.runs)) for spec in specs], jobs=ctx.jobs, address=ctx.address)
     run_dirs = {(r["env"], r["seed"]): r["run_dir"] for r in trained}
-    jobs = []  # (env, method, run, task)
-    for env in ENVS:
-        for method in METHODS:
-            for r in range(budget.adapt_runs):
-                out = ctx.out / "adapt" / f"{env}-{method}-r{r}"
-                jobs.append((env, method, r, (adapt_task, run_dirs[(env, r % seeds)], method,
-                                              budget.adapt_interactions, r, str(out), dict(budget.transfer))))
+    tasks = [AdaptTask(env, method, r, run_dirs[(env, r % seeds)], budget.adapt_interactions,
+                       str(ctx.out / "adapt" / f"{env}-{method}-r{r}"), dict(budget.transfer))
+             for env in ENVS for method in METHODS for r in range(budget.adapt_runs)]
     # Scratch and Resume train (slow), Transfer only adapts its encoder: the slow ones first.
-    jobs.sort(key=lambda j: (j[1] == "transfer", j[0] != "robot"))
-    results = run_tasks(apply, [j[3] for j in jobs], jobs=ctx.jobs, address=ctx.address,
-                        describe=lambda t: f"adapt {Path(t[5]).name}")
+    tasks.sort(key=lambda t: (t.method == "transfer", t.env != "robot"))
+    results = run_tasks(tasks, jobs=ctx.jobs, address=ctx.address)
     rows = []
-    for (env, method, r, _task), rewards in zip(jobs, results):
-        rows += [{"env": env, "method": method, "run": r, "agent_seed": r % seeds,
+    for task, rewards in zip(tasks, results):
+        rows += [{"env": task.env, "method": task.method, "run": task.run, "agent_seed": task.run % seeds,
                   "interaction": i + 1, "reward": reward} for i, reward in enumerate(rewards)]
     frame = pd.DataFrame(rows).sort_values(["env", "method", "run", "interaction"])
     write_csv(frame, ctx.out / f"{NAME}.csv")

@@ -1,122 +1,73 @@
-"""Checkpointed trainings and evaluations, run in-process or in parallel through Ray.
+"""The experiments' trainings and evaluations as tasks, run in-process or in parallel through Ray.
 
-Every training lives in its own run directory (``RUNS/<env>-<algorithm>-s<seed>``) holding
-``run.json`` (what it is), the Agent's ``checkpoint.pt`` (written every few interactions) and
-``progress.csv``; its evaluation is written atomically to ``evaluation.json``. Running the
-same task again continues a killed training from its last checkpoint and skips whatever is
-finished, so a rerun of an experiment only does what is missing.
+Every training lives in its own run directory (``RUNS/<env>-<algorithm>-s<seed>``, see
+:mod:`rili.runs`: ``run.json``, ``checkpoint.pt``, ``progress.csv``); its evaluation is written
+atomically to ``evaluation.json``. Running the same task again continues a killed training from
+its last checkpoint and skips whatever is finished, so a rerun of an experiment only does what
+is missing.
 
-:func:`run_tasks` maps a function over independent tasks: in this process for ``jobs=1``,
-otherwise as Ray tasks (``ray.init(num_cpus=jobs)`` locally, or a cluster at ``address``).
-On a cluster every node needs rili installed and the run folders on a filesystem all nodes
-share (tasks read and write them directly; only results travel through Ray).
+A task is a small frozen dataclass: calling it does the work, :meth:`describe` names it.
+:func:`run_tasks` runs a list of them: in this process for ``jobs=1``, otherwise as Ray tasks
+(``ray.init(num_cpus=jobs)`` locally, or a cluster at ``address``). On a cluster every node
+needs rili installed and the run folders on a filesystem all nodes share (tasks read and write
+them directly; only results travel through Ray).
 """
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Protocol, Sequence
 
-from rili.io import atomic_write_json
+from rili.io import atomic_write_json, read_if_matching
+from rili.runs import RunSpec, is_trained, train
 
-RUN_FILE = "run.json"
 EVAL_FILE = "evaluation.json"
-TRAINED_FILE = "trained.json"  # written once training reached its interactions
+
+
+class Task(Protocol):
+    """What :func:`run_tasks` runs: a picklable callable that can say what it is."""
+
+    def __call__(self) -> Any: ...
+
+    def describe(self) -> str: ...
 
 
 @dataclass(frozen=True)
-class TrainSpec:
-    """One training: what :func:`train_and_evaluate` needs, and what ``run.json`` records.
+class TrainSpec(RunSpec):
+    """One training (:class:`rili.runs.RunSpec`) and how it is evaluated afterwards.
 
     Attributes:
-        env, algorithm, seed: the Agent's.
-        interactions: total training interactions.
-        env_kwargs: the training environment's arguments (e.g. ``switch_prob``).
-        config: AgentConfig overrides.
-        checkpoint_every: interactions between checkpoints.
         eval_partners: partners evaluated after training (mean action, no switching).
         eval_interactions: evaluation interactions per partner.
         eval_seed: the evaluation stream's seed (the same for every agent, so interaction i of
             every agent starts from the same partner state).
     """
 
-    env: str
-    algorithm: str
-    seed: int
-    interactions: int
-    env_kwargs: dict[str, Any] = field(default_factory=dict)
-    config: dict[str, Any] = field(default_factory=dict)
-    checkpoint_every: int = 100
     eval_partners: tuple[str, ...] = ()
     eval_interactions: int = 100
     eval_seed: int = 12345
-
-    @property
-    def name(self) -> str:
-        return f"{self.env}-{self.algorithm}-s{self.seed}"
-
-    def training_part(self) -> dict[str, Any]:
-        """What must match for a run directory to continue this training."""
-        return {k: v for k, v in asdict(self).items() if k not in ("eval_partners", "eval_interactions", "eval_seed")}
-
-
-def _plain(obj: Any) -> Any:
-    """JSON round trip, so tuples and lists compare equal."""
-    return json.loads(json.dumps(obj, default=str))
-
-
-def train_run(spec: TrainSpec, run_dir: str | os.PathLike) -> "Any":
-    """Train ``spec`` into ``run_dir`` (continuing a checkpoint there); return the trained Agent.
-
-    Raises ValueError if ``run_dir`` holds a different training (another budget, say).
-    """
-    from rili.agents import Agent
-
-    run_dir = Path(run_dir)
-    if (run_dir / RUN_FILE).exists():
-        check_run_dir(spec, run_dir)
-    else:
-        atomic_write_json(run_dir / RUN_FILE, _plain(spec.training_part()))
-    checkpoint = run_dir / "checkpoint.pt"
-    if checkpoint.exists():
-        agent = Agent.load(checkpoint)
-    else:
-        agent = Agent(spec.env, spec.algorithm, seed=spec.seed, env_kwargs=dict(spec.env_kwargs), **spec.config)
-    remaining = spec.interactions - agent.interactions_done
-    started = time.perf_counter()
-    if remaining > 0:
-        agent.learn(remaining, progress=False, log_dir=run_dir, checkpoint_every=spec.checkpoint_every)
-    atomic_write_json(run_dir / TRAINED_FILE, {"interactions": agent.interactions_done,
-                                               "seconds_last_session": time.perf_counter() - started})
-    return agent
 
 
 def evaluate_run(spec: TrainSpec, run_dir: str | os.PathLike, agent: Any | None = None) -> dict[str, list[float]]:
     """Per-interaction evaluation costs of the trained run, ``{partner: [cost, ...]}``.
 
     Read from ``evaluation.json`` if it was made with the same settings; else computed (and
-    the agent loaded from the checkpoint if not given) and written atomically.
+    the agent loaded from the checkpoint if not given) and written atomically, a partner at a time.
     """
-    run_dir = Path(run_dir)
-    path = run_dir / EVAL_FILE
-    settings = {"interactions": spec.eval_interactions, "seed": spec.eval_seed, "policy": "mean",
-                "trained_interactions": spec.interactions}
-    stored: dict[str, Any] = {"settings": settings, "costs": {}}
-    if path.exists():
-        previous = json.loads(path.read_text())
-        if previous.get("settings") == settings:
-            stored = previous
+    path = Path(run_dir) / EVAL_FILE
+    match = {"settings": {"interactions": spec.eval_interactions, "seed": spec.eval_seed, "policy": "mean",
+                          "trained_interactions": spec.interactions}}
+    stored = read_if_matching(path, match) or {**match, "costs": {}}
     missing = [p for p in spec.eval_partners if p not in stored["costs"]]
     if missing:
         if agent is None:
             from rili.agents import Agent
 
-            agent = Agent.load(run_dir / "checkpoint.pt")
+            agent = Agent.load(Path(run_dir) / "checkpoint.pt")
         for partner in missing:
             result = agent.evaluate([partner], interactions=spec.eval_interactions, seed=spec.eval_seed)
             stored["costs"][partner] = [float(c) for c in result[partner]["costs"]]
@@ -124,41 +75,31 @@ def evaluate_run(spec: TrainSpec, run_dir: str | os.PathLike, agent: Any | None 
     return {p: stored["costs"][p] for p in spec.eval_partners}
 
 
-def train_and_evaluate(spec: TrainSpec, runs_dir: str) -> dict[str, Any]:
-    """A Ray-friendly task: train (or continue) ``spec`` in ``runs_dir/spec.name``, then evaluate it."""
-    run_dir = Path(runs_dir) / spec.name
-    started = time.perf_counter()
-    done_before = (run_dir / EVAL_FILE).exists()
-    agent = None
-    checkpoint = run_dir / "checkpoint.pt"
-    needs_training = True
-    if checkpoint.exists() and (run_dir / RUN_FILE).exists():
-        check_run_dir(spec, run_dir)
-        marker = run_dir / TRAINED_FILE
-        needs_training = not (marker.exists() and json.loads(marker.read_text())["interactions"] >= spec.interactions)
-    if needs_training:
-        agent = train_run(spec, run_dir)
-    costs = evaluate_run(spec, run_dir, agent)
-    return {"name": spec.name, "env": spec.env, "algorithm": spec.algorithm, "seed": spec.seed,
-            "run_dir": str(run_dir), "costs": costs, "seconds": time.perf_counter() - started,
-            "skipped": done_before and not needs_training}
+@dataclass(frozen=True)
+class TrainTask:
+    """Train (or continue) ``spec`` in ``runs_dir/spec.name``, then evaluate it.
 
-
-def check_run_dir(spec: TrainSpec, run_dir: Path) -> None:
-    """Raise ValueError if ``run_dir`` holds a training other than ``spec``'s.
-
-    The same training asked for more interactions is the same training, continued: ``run.json``
-    is updated and the checkpoint trains on. Fewer than it already has is an error.
+    Returns ``name, env, algorithm, seed, run_dir, costs`` (per partner), ``seconds`` and
+    ``skipped`` (nothing was left to do).
     """
-    have = json.loads((run_dir / RUN_FILE).read_text())
-    wanted = _plain(spec.training_part())
-    diff = sorted(k for k in set(have) | set(wanted) if have.get(k) != wanted.get(k))
-    if diff == ["interactions"] and have["interactions"] < wanted["interactions"]:
-        atomic_write_json(run_dir / RUN_FILE, wanted)
-        return
-    if diff:
-        raise ValueError(f"{run_dir} holds another training (differs in {', '.join(diff)}); "
-                         "use another --out (or delete it) to train this one")
+
+    spec: TrainSpec
+    runs_dir: str
+
+    def describe(self) -> str:
+        return f"train+evaluate {self.spec.name}"
+
+    def __call__(self) -> dict[str, Any]:
+        spec = self.spec
+        run_dir = Path(self.runs_dir) / spec.name
+        started = time.perf_counter()
+        done_before = (run_dir / EVAL_FILE).exists()
+        trained = is_trained(spec, run_dir)
+        agent = None if trained else train(spec, run_dir)
+        costs = evaluate_run(spec, run_dir, agent)
+        return {"name": spec.name, "env": spec.env, "algorithm": spec.algorithm, "seed": spec.seed,
+                "run_dir": str(run_dir), "costs": costs, "seconds": time.perf_counter() - started,
+                "skipped": done_before and trained}
 
 
 # ------------------------------------------------------------------ running tasks
@@ -166,24 +107,22 @@ def _log(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
 
 
-def run_tasks(fn: Callable[..., Any], tasks: Sequence[tuple], jobs: int = 1, address: str | None = None,
-              describe: Callable[[tuple], str] | None = None) -> list[Any]:
-    """``[fn(*task) for task in tasks]``, in order; in parallel through Ray when ``jobs > 1`` or ``address``.
+def run_tasks(tasks: Sequence[Task], jobs: int = 1, address: str | None = None) -> list[Any]:
+    """``[task() for task in tasks]``, in order; in parallel through Ray when ``jobs > 1`` or ``address``.
 
     Each Ray task gets one CPU and one torch thread. A task that fails raises here after the
     others finished, so completed work is on disk (and skipped by a rerun).
     """
     if jobs < 1:
         raise ValueError(f"--jobs must be at least 1, got {jobs}")
-    describe = describe or (lambda task: str(task[0]))
     if not tasks:
         return []
     if jobs == 1 and address is None:
         results = []
         for i, task in enumerate(tasks, 1):
             started = time.perf_counter()
-            results.append(fn(*task))
-            _log(f"[{i}/{len(tasks)}] {describe(task)} ({time.perf_counter() - started:.0f} s)")
+            results.append(task())
+            _log(f"[{i}/{len(tasks)}] {task.describe()} ({time.perf_counter() - started:.0f} s)")
         return results
 
     import ray
@@ -198,7 +137,7 @@ def run_tasks(fn: Callable[..., Any], tasks: Sequence[tuple], jobs: int = 1, add
                      runtime_env={"env_vars": env_vars}, logging_level="ERROR")
     try:
         remote = ray.remote(num_cpus=1, max_retries=0)(_in_worker)
-        refs = [remote.remote(fn, *task) for task in tasks]
+        refs = [remote.remote(task) for task in tasks]
         index = {ref: i for i, ref in enumerate(refs)}
         pending, results, errors = list(refs), [None] * len(refs), []
         done_count = 0
@@ -209,22 +148,22 @@ def run_tasks(fn: Callable[..., Any], tasks: Sequence[tuple], jobs: int = 1, add
             done_count += 1
             try:
                 results[i] = ray.get(ref)
-                _log(f"[{done_count}/{len(refs)}] {describe(tasks[i])}")
+                _log(f"[{done_count}/{len(refs)}] {tasks[i].describe()}")
             except Exception as exc:  # keep collecting the others
                 errors.append((tasks[i], exc))
-                _log(f"[{done_count}/{len(refs)}] {describe(tasks[i])} FAILED: {exc}")
+                _log(f"[{done_count}/{len(refs)}] {tasks[i].describe()} FAILED: {exc}")
         if errors:
             task, exc = errors[0]
-            raise RuntimeError(f"{len(errors)} task(s) failed; first: {describe(task)}: {exc}") from exc
+            raise RuntimeError(f"{len(errors)} task(s) failed; first: {task.describe()}: {exc}") from exc
         return results
     finally:
         if own:
             ray.shutdown()
 
 
-def _in_worker(fn: Callable[..., Any], *args: Any) -> Any:
-    """``fn(*args)`` in a Ray worker, with one torch thread."""
+def _in_worker(task: Task) -> Any:
+    """``task()`` in a Ray worker, with one torch thread."""
     import torch
 
     torch.set_num_threads(1)
-    return fn(*args)
+    return task()

@@ -79,7 +79,7 @@ class Comparison:
     cohens_dz: float
 
 
-def _f_test(name: str, ss_effect: float, df1: float, ss_error: float, df2: float) -> AnovaEffect:
+def f_test(name: str, ss_effect: float, df1: float, ss_error: float, df2: float) -> AnovaEffect:
     ms_error = ss_error / df2 if df2 > 0 else float("nan")
     if df2 > 0 and ms_error > 0:
         F = (ss_effect / df1) / ms_error
@@ -125,7 +125,7 @@ def rm_anova(data: pd.DataFrame, dv: str, subject: str, within: str,
     ss_cond = float(n * ((y.mean(axis=0) - grand) ** 2).sum())
     ss_subj = float(k * ((y.mean(axis=1) - grand) ** 2).sum())
     ss_error = max(0.0, ss_total - ss_cond - ss_subj)
-    effect = _f_test(within, ss_cond, k - 1, ss_error, (k - 1) * (n - 1))
+    effect = f_test(within, ss_cond, k - 1, ss_error, (k - 1) * (n - 1))
     result = AnovaResult(f"one-way repeated measures ({n} subjects x {k} levels of {within})", [effect], n,
                          [str(c) for c in wide.columns])
     if check_with_statsmodels and n <= ANOVARM_MAX_SUBJECTS and ss_error > 0:
@@ -149,7 +149,7 @@ def oneway_anova(data: pd.DataFrame, dv: str, between: str) -> AnovaResult:
     grand = y.mean()
     ss_between = float(sum(len(g) * (g.mean() - grand) ** 2 for g in groups))
     ss_within = float(sum(((g - g.mean()) ** 2).sum() for g in groups))
-    effect = _f_test(between, ss_between, len(groups) - 1, ss_within, len(y) - len(groups))
+    effect = f_test(between, ss_between, len(groups) - 1, ss_within, len(y) - len(groups))
     return AnovaResult(f"one-way between subjects ({len(y)} observations, {len(groups)} levels of {between})",
                        [effect], len(y), levels)
 
@@ -188,9 +188,9 @@ def mixed_anova(data: pd.DataFrame, dv: str, subject: str, within: str, between:
     ss_err_within = max(0.0, ss_total - ss_subjects - ss_within - ss_inter)
     df_err_b, df_err_w = n - g, (n - g) * (c - 1)
     effects = [
-        _f_test(between, ss_group, g - 1, ss_err_between, df_err_b),
-        _f_test(within, ss_within, c - 1, ss_err_within, df_err_w),
-        _f_test(f"{between}:{within}", ss_inter, (g - 1) * (c - 1), ss_err_within, df_err_w),
+        f_test(between, ss_group, g - 1, ss_err_between, df_err_b),
+        f_test(within, ss_within, c - 1, ss_err_within, df_err_w),
+        f_test(f"{between}:{within}", ss_inter, (g - 1) * (c - 1), ss_err_within, df_err_w),
     ]
     return AnovaResult(f"mixed ({n} subjects in {g} levels of {between}, x {c} levels of {within})",
                        effects, n, [str(l) for l in wide.columns])

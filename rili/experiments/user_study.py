@@ -17,29 +17,30 @@ than Tower's ``closeness`` (a tenth of the table) are taken in random order, and
 k slips from their rule with a probability of their own, drawn uniformly in [0, ``max_slip``]
 (default 0.05): on a slip they build that one tower by a random other fill order.
 
-Outputs: ``user-study.csv`` in the columns the app exports (:data:`STUDY_COLUMNS`, equal to
-``rili.app.store.EXPORT_COLUMNS``; ``mode`` is ``simulated``), ``user-study.png``/``.pdf``
-(reward per interaction per group, SEM error bars) and ``stats.md`` (:func:`analyse`), which
-reads the same columns from an app export.
+Outputs: ``user-study.csv``, rows made by the app's own :func:`rili.app.store.export_row` (so
+in the columns and number formats of ``rili app export``; ``mode`` is ``simulated``),
+``user-study.png``/``.pdf`` (reward per interaction per group, SEM error bars) and ``stats.md``
+(:func:`analyse`), which reads that CSV back exactly as it reads an app export.
 """
 
 from __future__ import annotations
 
-import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 import pandas as pd
 
-from rili.envs.tower import BLOCK_NAMES, DEFAULT_TARGET, FILL_ORDERS, TowerEnv
+from rili.app.store import EXPORT_COLUMNS, export_row
+from rili.app.store import write_csv as write_export_csv
+from rili.envs.tower import BLOCK_NAMES, DEFAULT_CLOSENESS, DEFAULT_TARGET, FILL_ORDERS, TowerEnv
 from rili.experiments import stats
 from rili.experiments.budgets import Budget
-from rili.experiments.common import Context, apply, footer, pyplot, save_figure, write_csv
-from rili.experiments.runs import TrainSpec, run_tasks, train_and_evaluate
-from rili.io import atomic_write_json, atomic_write_text
+from rili.experiments.common import Context, footer, pyplot, save_figure
+from rili.experiments.runs import TrainSpec, TrainTask, run_tasks
+from rili.io import atomic_write_text, reuse_or_compute
 
 NAME = "user-study"
 GROUPS: dict[str, tuple[int, ...]] = {
@@ -55,11 +56,7 @@ MAX_SLIP = 0.05
 SWITCH_PROB = 0.01
 LAST = 5  # the paper compares the last five interactions
 
-STUDY_COLUMNS: tuple[str, ...] = (
-    "participant", "condition", "dynamics", "mode", "session", "interaction", "reward", "tower", "target",
-    "distance_yellow", "distance_red", "distance_green", "distance_purple", "explored", "shown_at",
-    "submitted_at", "build_seconds",
-)
+STUDY_COLUMNS: tuple[str, ...] = EXPORT_COLUMNS
 """The CSV columns, those of the app's export (``rili app export``); ``dynamics`` is the group."""
 
 REQUIRED_COLUMNS = ("participant", "condition", "interaction", "reward")
@@ -107,49 +104,53 @@ class StudyTowerEnv(TowerEnv):
         return obs, reward
 
 
-def session_task(condition: str, run_dir: str, person: dict[str, Any], interactions: int,
-                 transfer_options: dict[str, Any], out_dir: str) -> list[dict[str, Any]]:
-    """One participant's session in one condition; CSV rows (cached in ``out_dir/sessions``)."""
-    from rili.agents import Agent
-    from rili.agents.transfer import Transfer
+@dataclass(frozen=True)
+class SessionTask:
+    """One participant's session in one condition; its CSV rows, kept in ``out_dir/sessions``."""
 
-    path = Path(out_dir) / "sessions" / f"{person['id']}-{condition}.json"
-    settings = json.loads(json.dumps({"condition": condition, "run": run_dir, "person": person,
-                                      "interactions": interactions, "options": transfer_options}))
-    if path.exists():
-        stored = json.loads(path.read_text())
-        if stored.get("settings") == settings:
-            return stored["rows"]
-    rule = SimulatedParticipant(GROUPS[person["group"]], person["slip"])
-    env = StudyTowerEnv(partners={person["id"]: rule}, switch_prob=0.0)
-    agent = Agent.load(Path(run_dir) / "checkpoint.pt")
-    seed = int(person["seed"])
-    explored: list[bool | None] = []
-    if condition == "transfer":
-        transfer = Transfer(agent, env, seed=seed, **transfer_options)
-        for _ in range(interactions):
-            explored.append(transfer.interact()["explored"])
-    elif condition == "sili":
-        env.reset(seed=seed)  # the participant's stream; learn() continues it
-        agent.env = env
-        agent.buffer.start_stream()  # a new person: no history yet
-        agent.rng = np.random.default_rng(seed)
-        agent.torch_rng.manual_seed(seed)
-        agent.learn(interactions, progress=False)
-        explored = [None] * interactions
-    else:
-        raise ValueError(f"unknown condition {condition!r}; accepted: {', '.join(CONDITIONS)}")
-    names = lambda blocks: " ".join(BLOCK_NAMES[b] for b in blocks)  # noqa: E731
-    rows = []
-    for i, ((distances, tower, reward), was_explored) in enumerate(zip(env.log, explored), 1):
-        rows.append({"participant": person["id"], "condition": condition, "dynamics": person["group"],
-                     "mode": "simulated", "session": f"{person['id']}-{condition}", "interaction": i,
-                     "reward": reward, "tower": names(tower), "target": names(DEFAULT_TARGET),
-                     **{f"distance_{n}": round(d, 6) for n, d in zip(BLOCK_NAMES, distances)},
-                     "explored": "" if was_explored is None else int(was_explored),
-                     "shown_at": "", "submitted_at": "", "build_seconds": ""})
-    atomic_write_json(path, {"settings": settings, "rows": rows})
-    return rows
+    condition: str
+    run_dir: str  # the trained agent the condition starts from
+    person: dict[str, Any]  # from participants()
+    interactions: int
+    out_dir: str
+    transfer_options: dict[str, Any] = field(default_factory=dict)
+
+    def describe(self) -> str:
+        return f"session {self.person['id']} {self.condition}"
+
+    def __call__(self) -> list[dict[str, Any]]:
+        path = Path(self.out_dir) / "sessions" / f"{self.person['id']}-{self.condition}.json"
+        match = {"settings": {"condition": self.condition, "run": self.run_dir, "person": self.person,
+                              "interactions": self.interactions, "options": self.transfer_options},
+                 "format": "export_row"}  # rows as rili.app.store.export_row writes them
+        return reuse_or_compute(path, match, lambda: {"rows": self.play()})["rows"]
+
+    def play(self) -> list[dict[str, Any]]:
+        """Run the session: the rows of ``rili app export``, as if the person had played in the app."""
+        from rili.agents import Agent
+        from rili.agents.transfer import Transfer
+
+        person = self.person
+        rule = SimulatedParticipant(GROUPS[person["group"]], person["slip"])
+        env = StudyTowerEnv(partners={person["id"]: rule}, switch_prob=0.0)
+        agent = Agent.load(Path(self.run_dir) / "checkpoint.pt")
+        seed = int(person["seed"])
+        explored: list[bool | None] = []
+        if self.condition == "transfer":
+            transfer = Transfer(agent, env, seed=seed, **self.transfer_options)
+            for _ in range(self.interactions):
+                explored.append(transfer.interact()["explored"])
+        elif self.condition == "sili":
+            agent.begin(env, seed)  # a new person: their own stream, no history yet, their own random streams
+            agent.learn(self.interactions, progress=False)
+            explored = [None] * self.interactions
+        else:
+            raise ValueError(f"unknown condition {self.condition!r}; accepted: {', '.join(CONDITIONS)}")
+        session = f"{person['id']}-{self.condition}"
+        return [export_row(participant=person["id"], condition=self.condition, dynamics=person["group"],
+                           mode="simulated", session=session, interaction=i, reward=reward, tower=tower,
+                           target=DEFAULT_TARGET, distances=distances, explored=was_explored)
+                for i, ((distances, tower, reward), was_explored) in enumerate(zip(env.log, explored), 1)]
 
 
 def train_specs(budget: Budget, seeds: int) -> list[TrainSpec]:
@@ -164,24 +165,23 @@ def train_specs(budget: Budget, seeds: int) -> list[TrainSpec]:
 def run(budget: Budget, seeds: int, ctx: Context, command: str = "", max_slip: float = MAX_SLIP) -> dict[str, Any]:
     """Train the robot, run every participant in both conditions, write CSV, figure, stats.md."""
     specs = train_specs(budget, seeds)
-    trained = run_tasks(apply, [(train_and_evaluate, s, str(ctx.runs)) for s in specs], jobs=ctx.jobs,
-                        address=ctx.address, describe=lambda t: f"train+evaluate {t[1].name}")
+    trained = run_tasks([TrainTask(spec, str(ctx.runs)) for spec in specs], jobs=ctx.jobs, address=ctx.address)
     run_dirs = {(r["algorithm"], r["seed"]): r["run_dir"] for r in trained}
     people = participants(budget.study_per_group, max_slip)
-    tasks = [(session_task, condition, run_dirs[(BASE_ALGORITHM[condition], k % seeds)], person,
-              budget.study_interactions, dict(budget.study_transfer), str(ctx.out))
+    tasks = [SessionTask(condition, run_dirs[(BASE_ALGORITHM[condition], k % seeds)], person,
+                         budget.study_interactions, str(ctx.out), dict(budget.study_transfer))
              for k, person in enumerate(people) for condition in CONDITIONS]
-    results = run_tasks(apply, tasks, jobs=ctx.jobs, address=ctx.address,
-                        describe=lambda t: f"session {t[3]['id']} {t[1]}")
-    frame = pd.DataFrame([row for rows in results for row in rows], columns=list(STUDY_COLUMNS))
-    write_csv(frame, ctx.out / f"{NAME}.csv")
+    results = run_tasks(tasks, jobs=ctx.jobs, address=ctx.address)
+    # Written as the app writes its export, and analysed from that file as an export is.
+    write_export_csv([row for rows in results for row in rows], ctx.out / f"{NAME}.csv")
+    frame = load(ctx.out / f"{NAME}.csv")
     plot(frame, ctx.out / NAME)
     training = _training_table(trained)
     text = (f"# User study in simulation (budget `{budget.name}`)\n\n"
             f"{len(people)} simulated participants ({budget.study_per_group} per group), "
             f"{budget.study_interactions} interactions in each condition; rule-slip probabilities uniform in "
-            f"[0, {max_slip}], closeness noise {TowerEnv(partners=['top-down']).closeness}; RILI-Transfer options "
-            f"`{budget.study_transfer or 'the defaults of rili.agents.transfer'}`. The robot trained "
+            f"[0, {max_slip}], closeness noise {DEFAULT_CLOSENESS}; RILI-Transfer options "
+            f"`{budget.study_transfer or 'the defaults of rili.agents.transfer.TransferConfig'}`. The robot trained "
             f"{budget.train_interactions['tower']} interactions on {', '.join(TRAINED_PARTNERS)} "
             f"({seeds} seed(s); participant k uses seed k mod {seeds}).\n\n"
             f"## The trained agents against each dynamics (cost per interaction, mean action, 100 interactions)\n\n"
@@ -299,7 +299,7 @@ def analyse(frame: pd.DataFrame, last: int = LAST) -> str:
     return "\n".join(out)
 
 
-def _spacing(tail: pd.DataFrame, conditions: Sequence[str], closeness: float = 0.1) -> str:
+def _spacing(tail: pd.DataFrame, conditions: Sequence[str], closeness: float = DEFAULT_CLOSENESS) -> str:
     """How far apart the robot put the blocks (the paper: SILI put them at similar distances).
 
     Per condition over the given interactions: the mean smallest gap between two blocks'
@@ -332,7 +332,7 @@ def _between_two_way(means: pd.DataFrame) -> stats.AnovaResult:
     effects = []
     for term in table.index.drop("Residual"):
         name = term.replace("C(", "").replace(")", "")
-        effects.append(stats._f_test(name, float(table.loc[term, "sum_sq"]), float(table.loc[term, "df"]),
+        effects.append(stats.f_test(name, float(table.loc[term, "sum_sq"]), float(table.loc[term, "df"]),
                                      ss_error, df_error))
     return stats.AnovaResult("two-way between subjects (type II)", effects, len(means),
                              sorted(means["condition"].unique()), engine="statsmodels anova_lm")
