@@ -9,7 +9,9 @@ from rili.agents import Agent
 from rili.envs.rendering import save_gif
 from rili.plots import plot_training, read_costs
 
-STAND_STILL_COST = 1064  # mean cost per interaction of an agent that never moves (shared/REFERENCE.md)
+# Mean cost per interaction of an agent that never moves, on Dynamics 1-3 (measured beside the
+# authors' implementation: docs/results.md, "The authors' implementation, measured here").
+STAND_STILL_COST = 1064
 
 
 def run_demo(out: str | Path = "demo", interactions: int = 600, seed: int = 0, progress: bool = True) -> dict:

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from rili.agents import Agent
+from rili.demo import STAND_STILL_COST  # an agent that never moves (docs/results.md)
 
 pytestmark = pytest.mark.slow
 
 SMALL = dict(hidden=64, threads=1)
-STAND_STILL_COST = 1064  # an agent that never moves (shared/REFERENCE.md)
 
 
 def train_and_evaluate(algorithm: str, interactions: int, seed: int = 0) -> dict:

@@ -17,8 +17,9 @@ from gymnasium import spaces
 from rili.envs.core import Dynamics, Interaction, PartnerEnv
 from rili.envs.drawing import Canvas
 
-# Angle steps (radians) of the built-in partners. Dynamics 1-3 as measured in
-# shared/REFERENCE.md (pi/10, pi/8, pi/4); the new partner uses pi/8.
+# Angle steps (radians) of the built-in partners: Dynamics 1-3 as the authors' implementation
+# has them (pi/10, pi/8, pi/4; docs/results.md, "The authors' implementation, measured here");
+# the new partner uses pi/8.
 DEFAULT_STEPS = {"dynamics1": math.pi / 10, "dynamics2": math.pi / 8, "dynamics3": math.pi / 4, "new": math.pi / 8}
 
 

@@ -53,11 +53,11 @@ class Budget:
         planner: per environment, the upper-bound planner's settings.
         adapt_interactions: experiment 2's interactions with the new partner (the paper: 500).
         adapt_runs: experiment 2's runs per method (the paper: 5).
-        transfer: options of RILI-Transfer (``bank_size``, ``epsilon``, ``explore_interactions``).
+        transfer: options of RILI-Transfer (fields of :class:`~rili.agents.transfer.TransferConfig`).
         study_per_group: simulated participants per group (the paper: 6).
         study_interactions: interactions per participant and condition (the paper: 35).
         study_transfer: RILI-Transfer's options in the user study (default: those of
-            :mod:`rili.agents.transfer`, which the app uses with real people too).
+            :class:`rili.agents.transfer.TransferConfig`, which the app uses with real people too).
     """
 
     name: str
