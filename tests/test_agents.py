@@ -1,5 +1,7 @@
 """The agent: buffer windows, networks, losses, the cross-interaction target, checkpoints, resume."""
 
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -235,6 +237,72 @@ def test_a_killed_run_resumes_and_ends_where_an_uninterrupted_run_would(tmp_path
     assert torch.equal(straight.buffer.rewards[:20], resumed.buffer.rewards[:20])
     rows = (run / "progress.csv").read_text().strip().splitlines()
     assert [int(r.split(",")[0]) for r in rows[1:]] == list(range(1, 21))  # nothing lost, nothing twice
+
+
+def _same_weights(a, b) -> bool:
+    return all(torch.equal(x, y) for m, n in zip(a.modules().values(), b.modules().values())
+               for x, y in zip(m.state_dict().values(), n.state_dict().values()) if isinstance(x, torch.Tensor))
+
+
+def test_learn_is_the_public_cycle_in_a_loop():
+    """reset, next_latent, run_interaction (acting through act), observe: exactly what learn does."""
+    looped = Agent("circle", "rili", seed=4, **TINY)
+    rows = []
+    looped.learn(8, progress=False, callback=lambda _agent, row: rows.append(row))
+    by_hand = Agent("circle", "rili", seed=4, **TINY)
+    all_losses = []
+    for _ in range(8):
+        obs, info = by_hand.reset()
+        record = by_hand.run_interaction(by_hand.env, obs, info, by_hand.next_latent(info))
+        assert isinstance(record, InteractionRecord) and record.partner == info["partner"]
+        assert record.cost == -record.rewards.sum() and record.next_obs.shape == (by_hand.horizon, by_hand.obs_dim)
+        all_losses.append(by_hand.observe(record))
+    assert _same_weights(looped, by_hand)
+    assert torch.equal(looped.buffer.rewards[:8], by_hand.buffer.rewards[:8])
+    assert by_hand.interactions_done == 8 and by_hand.updates_done == looped.updates_done > 0
+    # observe returns the mean of each loss over the updates it took (none during warmup).
+    assert all_losses[:TINY["warmup"]] == [{}] * TINY["warmup"]
+    for row, losses in zip(rows, all_losses):
+        assert {k: row[k] for k in losses} == losses
+    assert {"critic_loss", "actor_loss", "alpha", "decoder_loss"} <= set(all_losses[-1])
+
+
+def test_act_is_the_one_way_to_act():
+    agent = Agent("circle", "rili", seed=0, **TINY)
+    obs, info = agent.reset()
+    z = agent.next_latent(info)
+    assert agent.training_policy() == "random"  # warmup
+    a = agent.act(obs, 0, z)
+    assert agent.env.action_space.contains(a.astype(np.float32))
+    np.testing.assert_array_equal(agent.act(obs, 0, z, "mean"), agent.predict(obs, 0, z, deterministic=True))
+    with pytest.raises(ValueError, match="sample, mean, random"):
+        agent.act(obs, 0, z, "greedy")
+    agent.interactions_done = TINY["warmup"]
+    assert agent.training_policy() == "sample"
+
+
+def test_begin_starts_a_new_stream_with_its_own_seed():
+    """A new partner or person: the same seed gives the same stream, another seed another one."""
+    base = Agent("circle", "rili", seed=0, **TINY)
+    base.learn(6, progress=False)
+
+    def session(seed):
+        agent = copy.deepcopy(base)
+        env = agent.make_env(partner="new", switch_prob=0.0)
+        agent.begin(env, seed)
+        assert agent.buffer.recent_history(agent.config.history).abs().sum() == 0  # no history leaks in
+        agent.learn(5, progress=False)
+        assert agent.env is env and agent.buffer.partner_names[-1] == "new"
+        return agent.buffer.actions[6:11].clone()
+
+    assert torch.equal(session(7), session(7))
+    assert not torch.equal(session(7), session(8))
+    # And begin's stream survives a checkpoint: the seed it was begun with is saved.
+    agent = copy.deepcopy(base)
+    agent.begin(seed=9)
+    restored = Agent("circle", "rili", seed=0, **TINY)
+    restored.load_state_dict(copy.deepcopy(agent.state_dict()))
+    assert restored.reset()[1]["strategy"].tolist() == agent.reset()[1]["strategy"].tolist()
 
 
 def test_corrupt_missing_and_foreign_checkpoints(tmp_path):

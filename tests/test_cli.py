@@ -62,6 +62,7 @@ def test_render_random_actions(env, tmp_path, capsys):
     (["train", "circle", "rili", "--set", "nonsense"], "KEY=VALUE"),
     (["evaluate", "/nonexistent/run"], "no checkpoint"),
     (["train", "--resume", "/nonexistent/run"], "not a run directory"),
+    (["train", "circle", "rili", "--device", "cpu", "--set", "device=cuda"], "--device cpu and --set device=cuda disagree"),
 ])
 def test_bad_input_is_one_clear_line(argv, message, capsys):
     code, _, err = run(capsys, *argv)
@@ -81,6 +82,26 @@ def test_refuses_to_overwrite_a_run(tmp_path, capsys):
     assert run(capsys, "train", "circle", "sac", "--interactions", "4", "--out", str(out), "--no-progress", *TINY)[0] == 0
     code, _, err = run(capsys, "train", "circle", "sac", "--interactions", "4", "--out", str(out), "--no-progress")
     assert code == 2 and "--resume" in err
+
+
+def test_set_device_is_respected(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert run(capsys, "train", "circle", "sac", "--interactions", "2", "--out", str(out), "--no-progress", *TINY,
+               "device=cpu")[0] == 0
+    assert json.loads((out / "run.json").read_text())["config"]["device"] == "cpu"
+
+
+def test_run_json_records_the_whole_config_and_a_resume_keeps_it(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert run(capsys, "train", "circle", "sac", "--interactions", "3", "--out", str(out), "--no-progress",
+               "--checkpoint-every", "2", *TINY)[0] == 0
+    first = json.loads((out / "run.json").read_text())
+    assert first["config"]["hidden"] == 32 and "gamma" in first["config"] and first["checkpoint_every"] == 2
+    assert run(capsys, "train", "--resume", str(out), "--interactions", "5", "--no-progress")[0] == 0
+    again = json.loads((out / "run.json").read_text())
+    assert again == {**first, "interactions": 5}
+    code, _, err = run(capsys, "train", "--resume", str(out), "--interactions", "4", "--no-progress")
+    assert code == 2 and "another training" in err
 
 
 @pytest.mark.slow

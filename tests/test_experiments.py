@@ -164,6 +164,39 @@ def test_study_columns_are_the_apps_export_columns():
     assert STUDY_COLUMNS == store.EXPORT_COLUMNS
 
 
+def test_simulated_study_rows_are_the_apps_export_rows_value_for_value(tmp_path):
+    """A simulated session's rows are, value for value, what the app exports for the same towers
+    built from the same arrangements (all but the columns only a real session has)."""
+    from rili.app.store import Store
+    from rili.envs.tower import BLOCK_NAMES
+    from rili.experiments.runs import TrainSpec
+    from rili.experiments.user_study import SessionTask, participants
+    from rili.runs import train
+
+    smoke = BUDGETS["smoke"]
+    train(TrainSpec("tower", "rili", 0, 12, {"switch_prob": 0.01}, dict(smoke.agent), 6), tmp_path / "run")
+    person = participants(1)[2]
+    rows = SessionTask("transfer", str(tmp_path / "run"), person, 5, str(tmp_path), {"bank_size": 4})()
+    assert len(rows) == 5 and rows[0]["mode"] == "simulated"
+    shown = lambda row: [float(row[f"distance_{n}"]) for n in BLOCK_NAMES]  # noqa: E731
+    store = Store(tmp_path / "app.sqlite")
+    store.create_session(token="t", participant=person["id"], condition="transfer", mode="study",
+                         dynamics=person["group"], planned=len(rows), seed=person["seed"], model="m",
+                         model_sha256="0", target=rows[0]["target"].split(), distances=shown(rows[0]), choice=None,
+                         explored=bool(rows[0]["explored"]), learner_state=b"")
+    for i, row in enumerate(rows):
+        last = i == len(rows) - 1
+        store.record(store.session("t"), tower=row["tower"].split(), reward=float(row["reward"]),
+                     next_distances=None if last else shown(rows[i + 1]), next_choice=None,
+                     next_explored=None if last else bool(rows[i + 1]["explored"]), learner_state=b"")
+    exported = store.export_rows()
+    app_only = {"mode", "session", "shown_at", "submitted_at", "build_seconds"}
+    assert len(exported) == len(rows)
+    for ours, theirs in zip(rows, exported):
+        assert {k: v for k, v in ours.items() if k not in app_only} == {k: v for k, v in theirs.items()
+                                                                        if k not in app_only}
+
+
 def _app_like_export(between: bool) -> pd.DataFrame:
     """A made-up app export: 2 groups x 3 people, 8 towers each; transfer improves, sili does not."""
     rng = np.random.default_rng(3)

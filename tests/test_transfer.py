@@ -128,6 +128,41 @@ def test_exploration_schedule(tiny_agent):
         Transfer(tiny_agent, tiny_agent.make_env(partner="new"), epsilon=1.5)
 
 
+def test_transfer_state_round_trips_everything(tiny_agent):
+    """Saved mid-run and restored into a fresh Transfer (another seed, another bank size), it goes
+    on exactly as the one never saved: choices, explorations, rewards, and the adapted networks."""
+    import io
+
+    original = Transfer(copy.deepcopy(tiny_agent), tiny_agent.make_env(partner="new"), seed=5, bank_size=6,
+                        epsilon=0.5, explore_interactions=8, replay=0.5)
+    for _ in range(3):
+        original.interact()
+    blob = io.BytesIO()
+    torch.save(original.state_dict(), blob)
+    restored = Transfer(copy.deepcopy(tiny_agent), tiny_agent.make_env(partner="new"), seed=0, bank_size=4)
+    restored.load_state_dict(torch.load(io.BytesIO(blob.getvalue()), weights_only=False))
+    assert restored.config == original.config and restored.interactions_done == 3
+    for _ in range(4):
+        a, b = original.interact(), restored.interact()
+        assert (a["choice"], a["explored"], a["reward"]) == (b["choice"], b["explored"], b["reward"])
+    for name in ("encoder", "decoder"):
+        assert same(weights(getattr(original.agent, name)), weights(getattr(restored.agent, name)))
+    assert original.rng.random() == restored.rng.random()
+    with pytest.raises(ValueError, match="RILI-Transfer state"):
+        restored.load_state_dict({"format": "something else"})
+
+
+def test_transfer_options_live_in_one_config(tiny_agent):
+    from rili.agents.transfer import TransferConfig
+
+    defaults = TransferConfig()
+    assert (defaults.bank_size, defaults.epsilon, defaults.explore_interactions) == (40, 0.3, 50)
+    transfer = Transfer(tiny_agent, tiny_agent.make_env(partner="new"), TransferConfig(bank_size=5), epsilon=0.2)
+    assert transfer.config == TransferConfig(bank_size=5, epsilon=0.2) and len(transfer.bank) == 5
+    with pytest.raises(ValueError, match="unknown RILI-Transfer option.*bank_size"):
+        Transfer(tiny_agent, tiny_agent.make_env(partner="new"), bank=transfer.bank, banksize=5)
+
+
 @pytest.mark.parametrize("method", ["scratch", "resume"])
 def test_scratch_and_resume_train_on_the_new_partner_alone(tiny_agent, method):
     optimiser = copy.deepcopy(tiny_agent.actor_opt.state_dict())
