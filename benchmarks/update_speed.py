@@ -76,7 +76,6 @@ ROOT = _root(sys.argv[1:])
 sys.path.insert(0, ROOT)
 
 from rili.agents import Agent  # noqa: E402
-from rili.envs.core import InteractionRecord  # noqa: E402
 
 MATMUL_OPS = {torch.ops.aten.mm.default, torch.ops.aten.addmm.default, torch.ops.aten.bmm.default,
               torch.ops.aten.baddbmm.default}
@@ -318,6 +317,8 @@ def memory_child(env: str) -> dict:
     rng = np.random.default_rng(0)
     h, o, a, s = agent.horizon, agent.obs_dim, agent.act_dim, agent.env.strategy_dim
     buf = agent.buffer
+    from rili.envs.core import InteractionRecord
+
     for i in range(MEMORY_INTERACTIONS):
         if i % 1000 == 0:
             buf.start_stream()

@@ -23,9 +23,8 @@ import torch
 pytest.importorskip("fastapi")
 from fastapi.testclient import TestClient  # noqa: E402
 
-from rili.app.learner import (  # noqa: E402
-    DEFAULT_MODEL_DIR, Models, PersonTowerEnv, TransferLearner, fill_order_of, simulate_person,
-)
+from rili.app.learner import PersonTowerEnv, TransferLearner, fill_order_of, simulate_person  # noqa: E402
+from rili.app.models import DEFAULT_MODEL_DIR, Models  # noqa: E402
 from rili.app.server import STATIC_DIR, create_app  # noqa: E402
 from rili.app.store import EXPORT_COLUMNS, Store  # noqa: E402
 from rili.envs.tower import BLOCK_NAMES, FILL_ORDERS, build_tower, tower_reward  # noqa: E402
@@ -83,7 +82,7 @@ def test_the_shipped_models_serve_every_condition(models):
 
 def test_critic_weights_map_between_the_two_layouts():
     from rili.agents.networks import TwinCritic
-    from rili.app.learner import portable_critic
+    from rili.app.models import portable_critic
 
     ours = TwinCritic(6, 4, 8).state_dict()
     separate = {f"q{q}.{2 * i}.{p}": None for q in (1, 2) for i in range(3) for p in ("weight", "bias")}

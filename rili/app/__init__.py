@@ -7,6 +7,7 @@ interaction. Pieces:
 - :mod:`rili.app.learner` — the online learners (RILI-Transfer, or SILI/RILI learning on),
   split into *propose* (arrange the blocks) and *observe* (score the tower, update), with
   their state as bytes.
+- :mod:`rili.app.models` — the trained models a server holds, and the learners made from them.
 - :mod:`rili.app.store` — SQLite: sessions, interactions, the learner's state, CSV export.
 - :mod:`rili.app.server` — the FastAPI app and its JSON API; ``static/`` holds the page.
 - :mod:`rili.app.pretrain` — makes the Tower models shipped in ``rili/models/tower``.

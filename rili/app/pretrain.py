@@ -17,7 +17,7 @@ Then it *ships* each run: the checkpoint without the SAC optimisers' moment esti
 online learner in the app starts them afresh; the encoder/decoder optimiser, which RILI-Transfer
 continues, keeps its moments) and with only the last ``--keep`` interactions of the replay
 buffer (the bank RILI-Transfer picks by k-means comes from these), so that the package stays a
-few MB. ``OUT/ALGO/checkpoint.pt`` loads with ``rili.app.learner.load_agent`` (and ``Agent.load``
+few MB. ``OUT/ALGO/checkpoint.pt`` loads with ``rili.app.models.load_agent`` (and ``Agent.load``
 with the code that shipped it); ``OUT/ALGO/bank.pt`` is
 RILI-Transfer's bank (k-means run once here); ``OUT/ALGO/run.json`` records how it was made and
 its evaluation against every simulated partner.
@@ -33,7 +33,7 @@ from typing import Any, Sequence
 
 import torch
 
-from rili.app.learner import BANK_FILE, DEFAULT_MODEL_DIR, load_agent, make_bank, portable_critic, save_bank
+from rili.app.models import BANK_FILE, DEFAULT_MODEL_DIR, load_agent, make_bank, portable_critic, save_bank
 
 ALGORITHMS = ("rili", "sili")
 OPTIMISERS_DROPPED = ("actor_opt", "critic_opt", "alpha_opt")

@@ -34,7 +34,9 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from rili.app.learner import CONDITIONS, Models, tower_names
+from rili.app import CONDITIONS
+from rili.app.learner import tower_names
+from rili.app.models import Models
 from rili.app.store import Conflict, Session, Store
 from rili.envs.tower import BLOCK_COLORS, BLOCK_NAMES, FILL_ORDERS
 
