@@ -317,11 +317,13 @@ def memory_child(env: str) -> dict:
     rng = np.random.default_rng(0)
     h, o, a, s = agent.horizon, agent.obs_dim, agent.act_dim, agent.env.strategy_dim
     buf = agent.buffer
+    from rili.envs.core import InteractionRecord
+
     for i in range(MEMORY_INTERACTIONS):
         if i % 1000 == 0:
             buf.start_stream()
-        buf.add(rng.normal(size=(h, o)), rng.normal(size=(h, o)), rng.normal(size=(h, a)), rng.normal(size=h),
-                rng.normal(size=s), f"p{i % 4}")
+        buf.add(InteractionRecord(rng.normal(size=(h, o)), rng.normal(size=(h, o)), rng.normal(size=(h, a)),
+                                  rng.normal(size=h), rng.normal(size=s), f"p{i % 4}", {}))
     for _ in range(3):
         agent._update()
     tensor_mb = sum(v.numel() * v.element_size() for v in vars(buf).values() if isinstance(v, torch.Tensor)) / 2**20

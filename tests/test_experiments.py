@@ -159,8 +159,42 @@ def test_simulated_participant_keeps_its_rule_and_sometimes_slips():
 def test_study_columns_are_the_apps_export_columns():
     from rili.experiments.user_study import STUDY_COLUMNS
 
-    store = pytest.importorskip("rili.app.store")
+    from rili.app import store
+
     assert STUDY_COLUMNS == store.EXPORT_COLUMNS
+
+
+def test_simulated_study_rows_are_the_apps_export_rows_value_for_value(tmp_path):
+    """A simulated session's rows are, value for value, what the app exports for the same towers
+    built from the same arrangements (all but the columns only a real session has)."""
+    from rili.app.store import Store
+    from rili.envs.tower import BLOCK_NAMES
+    from rili.experiments.runs import TrainSpec
+    from rili.experiments.user_study import SessionTask, participants
+    from rili.runs import train
+
+    smoke = BUDGETS["smoke"]
+    train(TrainSpec("tower", "rili", 0, 12, {"switch_prob": 0.01}, dict(smoke.agent), 6), tmp_path / "run")
+    person = participants(1)[2]
+    rows = SessionTask("transfer", str(tmp_path / "run"), person, 5, str(tmp_path), {"bank_size": 4})()
+    assert len(rows) == 5 and rows[0]["mode"] == "simulated"
+    shown = lambda row: [float(row[f"distance_{n}"]) for n in BLOCK_NAMES]  # noqa: E731
+    store = Store(tmp_path / "app.sqlite")
+    store.create_session(token="t", participant=person["id"], condition="transfer", mode="study",
+                         dynamics=person["group"], planned=len(rows), seed=person["seed"], model="m",
+                         model_sha256="0", target=rows[0]["target"].split(), distances=shown(rows[0]), choice=None,
+                         explored=bool(rows[0]["explored"]), learner_state=b"")
+    for i, row in enumerate(rows):
+        last = i == len(rows) - 1
+        store.record(store.session("t"), tower=row["tower"].split(), reward=float(row["reward"]),
+                     next_distances=None if last else shown(rows[i + 1]), next_choice=None,
+                     next_explored=None if last else bool(rows[i + 1]["explored"]), learner_state=b"")
+    exported = store.export_rows()
+    app_only = {"mode", "session", "shown_at", "submitted_at", "build_seconds"}
+    assert len(exported) == len(rows)
+    for ours, theirs in zip(rows, exported):
+        assert {k: v for k, v in ours.items() if k not in app_only} == {k: v for k, v in theirs.items()
+                                                                        if k not in app_only}
 
 
 def _app_like_export(between: bool) -> pd.DataFrame:
@@ -202,17 +236,17 @@ def test_study_analysis_names_missing_columns():
 
 # --------------------------------------------------------------- checkpointing
 def test_a_run_directory_refuses_another_training(tmp_path):
-    from rili.experiments.runs import TrainSpec, train_and_evaluate
+    from rili.experiments.runs import TrainSpec, TrainTask
 
     smoke = BUDGETS["smoke"]
     spec = TrainSpec("circle", "sac", 0, 8, {"switch_prob": 0.01}, dict(smoke.agent), 4, ("dynamics1",), 2)
-    first = train_and_evaluate(spec, str(tmp_path))
+    first = TrainTask(spec, str(tmp_path))()
     assert len(first["costs"]["dynamics1"]) == 2
-    again = train_and_evaluate(spec, str(tmp_path))
+    again = TrainTask(spec, str(tmp_path))()
     assert again["skipped"] and again["costs"] == first["costs"]
     other = TrainSpec("circle", "sac", 0, 8, {"switch_prob": 0.01}, {**smoke.agent, "hidden": 8}, 4, ("dynamics1",), 2)
     with pytest.raises(ValueError, match="another training"):
-        train_and_evaluate(other, str(tmp_path))
+        TrainTask(other, str(tmp_path))()
 
 
 # ------------------------------------------------------------------ end to end
@@ -249,7 +283,6 @@ def test_changing_partners_end_to_end(smoke_dir):
 
 @pytest.mark.slow
 def test_new_partner_end_to_end(smoke_dir):
-    pytest.importorskip("rili.agents.transfer")
     from rili.experiments.new_partner import METHODS, analyse_csv
 
     out = smoke_dir / "new-partner"
@@ -266,7 +299,6 @@ def test_new_partner_end_to_end(smoke_dir):
 
 @pytest.mark.slow
 def test_user_study_end_to_end(smoke_dir):
-    pytest.importorskip("rili.agents.transfer")
     from rili.experiments.user_study import STUDY_COLUMNS, analyse_csv
 
     out = smoke_dir / "user-study"
@@ -324,13 +356,12 @@ def test_experiments_refuse_unknown_recipes_and_misplaced_options(tmp_path):
 @pytest.mark.slow
 def test_ray_with_two_local_workers_gives_the_in_process_results(tmp_path):
     pytest.importorskip("ray")
-    from rili.experiments.common import apply
-    from rili.experiments.runs import TrainSpec, run_tasks, train_and_evaluate
+    from rili.experiments.runs import TrainSpec, TrainTask, run_tasks
 
     smoke = BUDGETS["smoke"]
     specs = [TrainSpec("circle", algorithm, 0, 10, {"switch_prob": 0.01}, dict(smoke.agent), 5, ("dynamics1",), 3)
              for algorithm in ("sac", "rili")]
-    local = run_tasks(apply, [(train_and_evaluate, s, str(tmp_path / "local")) for s in specs], jobs=1)
-    remote = run_tasks(apply, [(train_and_evaluate, s, str(tmp_path / "ray")) for s in specs], jobs=2)
+    local = run_tasks([TrainTask(s, str(tmp_path / "local")) for s in specs], jobs=1)
+    remote = run_tasks([TrainTask(s, str(tmp_path / "ray")) for s in specs], jobs=2)
     assert [r["costs"] for r in remote] == [r["costs"] for r in local]
     assert all((tmp_path / "ray" / s.name / "checkpoint.pt").exists() for s in specs)

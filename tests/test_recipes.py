@@ -66,8 +66,8 @@ def test_reward_feedback_shows_the_policy_the_previous_steps_reward(monkeypatch)
         seen.append(prev_reward), predict(obs, t, z, deterministic, prev_reward))[1])
     env = agent.make_env(partner="dynamics1")
     obs, info = env.reset(seed=0)
-    step = agent.run_interaction(env, obs, agent.latent(None, info), "sample")
-    assert seen == [0.0, *step["rewards"][:-1]]
+    record = agent.run_interaction(env, obs, info, agent.latent(None, info), "sample")
+    assert seen == [0.0, *record.rewards[:-1]]
 
 
 def test_transition_inputs_carry_the_previous_reward_and_reset_it_across_the_boundary():

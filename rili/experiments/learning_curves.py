@@ -22,9 +22,8 @@ run's ``curve.json``, so a rerun only does what is missing.
 
 from __future__ import annotations
 
-import json
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -34,9 +33,10 @@ import pandas as pd
 from rili.agents.config import RECIPES
 from rili.agents.diagnostics import probe_r2
 from rili.experiments.budgets import Budget
-from rili.experiments.common import Context, apply, footer, pyplot, save_figure, write_csv
-from rili.experiments.runs import TrainSpec, run_tasks, train_run
-from rili.io import atomic_write_json, atomic_write_text
+from rili.experiments.common import Context, footer, pyplot, save_figure, write_csv
+from rili.experiments.runs import TrainSpec, run_tasks
+from rili.io import atomic_write_json, atomic_write_text, read_if_matching
+from rili.runs import train
 
 NAME = "learning-curves"
 ENVS = ("circle", "driving", "robot", "tower")
@@ -65,31 +65,38 @@ def marks(total: int, count: int) -> list[int]:
     return sorted({max(1, round(total * (i + 1) / count)) for i in range(count)})
 
 
-def curve_task(spec: TrainSpec, runs_dir: str, points: Sequence[int]) -> dict[str, Any]:
+@dataclass(frozen=True)
+class CurveTask:
     """Train ``spec`` up to each of ``points`` in turn and evaluate there; evaluations already in
     the run's ``curve.json`` (with the same evaluation settings) are kept, not redone."""
-    run_dir = Path(runs_dir) / NAME / spec.name  # apart from experiment 1's trainings of other lengths
-    path = run_dir / CURVE_FILE
-    settings = {"interactions": spec.eval_interactions, "seed": spec.eval_seed, "policy": "mean"}
-    stored: dict[str, Any] = {"settings": settings, "marks": {}}
-    if path.exists():
-        previous = json.loads(path.read_text())
-        if previous.get("settings") == settings:
-            stored = previous
-    started = time.perf_counter()
-    for point in points:
-        if str(point) in stored["marks"]:
-            continue
-        agent = train_run(replace(spec, interactions=point), run_dir)
-        results = agent.evaluate(interactions=spec.eval_interactions, seed=spec.eval_seed)
-        latents = np.concatenate([r["latents"] for r in results.values()])
-        strategies = np.concatenate([r["strategies"] for r in results.values()])
-        r2 = probe_r2(latents, strategies) if agent.encoder is not None else float("nan")
-        stored["marks"][str(point)] = {"costs": {p: r["mean_cost"] for p, r in results.items()},
-                                       "latent_r2": None if np.isnan(r2) else r2,
-                                       "seconds": _train_seconds(run_dir)}
-        atomic_write_json(path, stored)
-    return {"spec": spec, "marks": stored["marks"], "seconds": time.perf_counter() - started}
+
+    spec: TrainSpec
+    runs_dir: str
+    points: tuple[int, ...]
+
+    def describe(self) -> str:
+        return f"learning curve {self.spec.name}"
+
+    def __call__(self) -> dict[str, Any]:
+        spec = self.spec
+        run_dir = Path(self.runs_dir) / NAME / spec.name  # apart from experiment 1's trainings of other lengths
+        path = run_dir / CURVE_FILE
+        settings = {"interactions": spec.eval_interactions, "seed": spec.eval_seed, "policy": "mean"}
+        stored = read_if_matching(path, {"settings": settings}) or {"settings": settings, "marks": {}}
+        started = time.perf_counter()
+        for point in self.points:
+            if str(point) in stored["marks"]:
+                continue
+            agent = train(replace(spec, interactions=point), run_dir)
+            results = agent.evaluate(interactions=spec.eval_interactions, seed=spec.eval_seed)
+            latents = np.concatenate([r["latents"] for r in results.values()])
+            strategies = np.concatenate([r["strategies"] for r in results.values()])
+            r2 = probe_r2(latents, strategies) if agent.encoder is not None else float("nan")
+            stored["marks"][str(point)] = {"costs": {p: r["mean_cost"] for p, r in results.items()},
+                                           "latent_r2": None if np.isnan(r2) else r2,
+                                           "seconds": _train_seconds(run_dir)}
+            atomic_write_json(path, stored)
+        return {"spec": spec, "marks": stored["marks"], "seconds": time.perf_counter() - started}
 
 
 def _train_seconds(run_dir: Path) -> float | None:
@@ -102,13 +109,14 @@ def _train_seconds(run_dir: Path) -> float | None:
     return float(frame["seconds"].iloc[-1]) if len(frame) else None
 
 
-def planner_line(env: str, budget: Budget, out_dir: str, partners: Sequence[str]) -> float:
-    """The planner's mean cost over ``partners`` (0 on Tower)."""
-    if env not in PLANNED_ENVS:
-        return 0.0
-    from rili.experiments.changing_partners import upper_bound_task
+def training_partners(env: str) -> list[str]:
+    """The environment's default training pool: the partners each curve is evaluated against."""
+    import rili.envs
 
-    return float(np.mean([np.mean(upper_bound_task(env, p, budget.planner[env], out_dir)) for p in partners]))
+    made = rili.envs.make(env)
+    names = list(made.partners)
+    made.close()
+    return names
 
 
 def run(budget: Budget, seeds: int, ctx: Context, command: str = "", envs: Sequence[str] = ("circle",),
@@ -118,9 +126,15 @@ def run(budget: Budget, seeds: int, ctx: Context, command: str = "", envs: Seque
         if env not in ENVS:
             raise ValueError(f"unknown environment {env!r} for learning curves; accepted: {', '.join(ENVS)}")
     specs = train_specs(budget, seeds, envs, recipes)
-    tasks: list[tuple] = [(curve_task, s, str(ctx.runs), marks(s.interactions, budget.curve_marks)) for s in specs]
-    results = run_tasks(apply, tasks, jobs=ctx.jobs, address=ctx.address,
-                        describe=lambda task: f"learning curve {task[1].name}")
+    from rili.experiments.changing_partners import UpperBoundTask
+
+    curves = [CurveTask(s, str(ctx.runs), tuple(marks(s.interactions, budget.curve_marks))) for s in specs]
+    bounds = [UpperBoundTask(env, partner, budget.planner[env], str(ctx.out))
+              for env in envs if env in PLANNED_ENVS for partner in training_partners(env)]
+    done = run_tasks([*curves, *bounds], jobs=ctx.jobs, address=ctx.address)
+    results, planned = done[:len(curves)], iter(done[len(curves):])
+    planner = {env: float(np.mean([np.mean(next(planned)) for _ in training_partners(env)]))
+               if env in PLANNED_ENVS else 0.0 for env in envs}  # Tower: 0, every block in place
     rows = []
     for result in results:
         spec = result["spec"]
@@ -130,8 +144,6 @@ def run(budget: Budget, seeds: int, ctx: Context, command: str = "", envs: Seque
                              "seed": spec.seed, "interactions": int(point), "partner": partner, "cost": cost,
                              "latent_r2": mark["latent_r2"], "train_seconds": mark["seconds"]})
     frame = pd.DataFrame(rows).sort_values(["env", "method", "recipe", "seed", "interactions", "partner"])
-    evaluated = {env: sorted(set(frame[frame["env"] == env]["partner"])) for env in envs}
-    planner = {env: planner_line(env, budget, str(ctx.out), evaluated[env]) for env in envs}
     write_csv(frame, ctx.out / f"{NAME}.csv")
     plot(frame, planner, ctx.out / NAME)
     text = (f"# Learning curves (budget `{budget.name}`, {seeds} seed(s), recipes {', '.join(recipes)})\n\n"
