@@ -9,7 +9,8 @@ from typing import Any
 
 from rili.io import atomic_write_text
 
-COLUMNS = ["interaction", "partner", "cost", "seconds", "decoder_loss", "critic_loss", "actor_loss", "alpha"]
+COLUMNS = ["interaction", "partner", "cost", "seconds", "decoder_loss", "critic_loss", "actor_loss", "alpha",
+           "latent_r2"]
 
 
 class RunLog:
@@ -39,10 +40,11 @@ class RunLog:
         if not self.path.exists():
             return
         with open(self.path, newline="") as f:
-            rows = list(csv.DictReader(f))
+            reader = csv.DictReader(f)
+            rows = list(reader)
         keep = [r for r in rows if r.get("interaction", "").isdigit() and int(r["interaction"]) <= resume_at]
-        if len(keep) == len(rows):
-            return
+        if len(keep) == len(rows) and reader.fieldnames == COLUMNS:
+            return  # (a log from an older version, with fewer columns, is rewritten with these)
         lines = [",".join(COLUMNS)] + [",".join(str(r.get(c, "")) for c in COLUMNS) for r in keep]
         atomic_write_text(self.path, "\n".join(lines) + "\n")
 
@@ -53,6 +55,8 @@ class RunLog:
             for key, value in row.items():
                 if key not in ("interaction", "partner") and isinstance(value, (int, float)):
                     self._tb.add_scalar(f"train/{key}", value, step)
+            if "latent_r2" in row:
+                self._tb.add_scalar("diagnostics/latent_r2", row["latent_r2"], step)
 
     def flush(self) -> None:
         self._file.flush()

@@ -132,3 +132,18 @@ def test_evaluate_returns_the_latents_and_strategies_it_saw():
     result = agent.evaluate(partners=["dynamics1"], interactions=5)["dynamics1"]
     assert np.shape(result["latents"]) == (5, 2) and np.shape(result["strategies"]) == (5, 2)
     np.testing.assert_allclose(result["latents"], result["strategies"], atol=1e-6)  # the Oracle is told
+
+
+def test_training_logs_the_latent_probe(tmp_path, monkeypatch):
+    import pandas as pd
+
+    import rili.agents.agent as agent_module
+
+    monkeypatch.setattr(agent_module, "PROBE_EVERY", 5)
+    agent = Agent("circle", "rili", **TINY)
+    agent.learn(10, progress=False, log_dir=tmp_path)
+    log = pd.read_csv(tmp_path / "progress.csv")
+    assert log["latent_r2"].notna().tolist() == [i % 5 == 0 for i in range(1, 11)]
+    sac = Agent("circle", "sac", **TINY)
+    sac.learn(5, progress=False, log_dir=tmp_path / "sac")
+    assert pd.read_csv(tmp_path / "sac" / "progress.csv")["latent_r2"].isna().all()

@@ -29,11 +29,13 @@ import torch.nn.functional as F
 import rili.envs
 from rili.agents.buffer import InteractionBuffer, Windows
 from rili.agents.config import AgentConfig, make_config
+from rili.agents.diagnostics import buffer_latent_r2
 from rili.agents.networks import Actor, Decoder, Encoder, TwinCritic
 from rili.envs.core import InteractionRecord, PartnerEnv
 from rili.io import atomic_torch_save
 
 CHECKPOINT_FORMAT = "rili-checkpoint-v1"
+PROBE_EVERY = 100  # interactions between measurements of the latent probe while training
 
 
 class Agent:
@@ -254,7 +256,8 @@ class Agent:
 
         Args:
             progress: show a progress bar with the running cost.
-            log_dir: write ``progress.csv`` and TensorBoard events there, and checkpoints
+            log_dir: write ``progress.csv`` and TensorBoard events there (the losses, and every
+                ``PROBE_EVERY`` interactions the latent probe's R^2), and checkpoints
                 (``checkpoint.pt``) every ``checkpoint_every`` interactions and at the end.
             callback: called after every interaction with ``(agent, row)``.
         """
@@ -279,6 +282,9 @@ class Agent:
                 recent_costs.append(record.cost)
                 row = {"interaction": self.interactions_done, "partner": record.partner, "cost": record.cost,
                        "seconds": time.perf_counter() - started, **losses}
+                if self.encoder is not None and self.interactions_done % PROBE_EVERY == 0:
+                    # How well z knows the partner's true strategy (rili.agents.diagnostics).
+                    row["latent_r2"] = buffer_latent_r2(self)
                 if log is not None:
                     log.write(row)
                 if callback is not None:

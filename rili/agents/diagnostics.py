@@ -13,8 +13,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
-from sklearn.linear_model import LinearRegression
-from sklearn.metrics import r2_score
 
 if TYPE_CHECKING:
     from rili.agents.agent import Agent
@@ -26,6 +24,9 @@ def probe_r2(latents: np.ndarray, strategies: np.ndarray, seed: int = 0) -> floa
     A random half fits the probe, the other half scores it (variance-weighted over the strategy's
     dimensions, so a dimension that never varies does not count). NaN with fewer than 8 rows or a
     strategy that never varies in the scored half."""
+    from sklearn.linear_model import LinearRegression  # lazy: scikit-learn's import is slow
+    from sklearn.metrics import r2_score
+
     latents, strategies = np.asarray(latents, dtype=np.float64), np.asarray(strategies, dtype=np.float64)
     if latents.shape[0] != strategies.shape[0]:
         raise ValueError(f"latents and strategies differ in length: {latents.shape[0]} vs {strategies.shape[0]}")
