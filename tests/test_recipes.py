@@ -147,3 +147,43 @@ def test_training_logs_the_latent_probe(tmp_path, monkeypatch):
     sac = Agent("circle", "sac", **TINY)
     sac.learn(5, progress=False, log_dir=tmp_path / "sac")
     assert pd.read_csv(tmp_path / "sac" / "progress.csv")["latent_r2"].isna().all()
+
+
+def test_n_step_targets_on_a_hand_made_interaction():
+    from rili.agents.agent import n_step_targets
+
+    rewards = torch.tensor([[1.0, 2.0, 3.0, 4.0]])
+    v_next = torch.tensor([[10.0, 20.0, 30.0, 40.0]])  # the last: the next interaction's start
+    torch.testing.assert_close(n_step_targets(rewards, v_next, 0.5, 1), rewards + 0.5 * v_next)
+    # n = 2: 1 + .5 * 2 + .25 * 20; 2 + .5 * 3 + .25 * 30; 3 + .5 * 4 + .25 * 40; the last step only 4 + .5 * 40.
+    torch.testing.assert_close(n_step_targets(rewards, v_next, 0.5, 2), torch.tensor([[7.0, 11.0, 15.0, 24.0]]))
+    # n >= H: every step sums to the interaction's end and bootstraps into the next one's start.
+    torch.testing.assert_close(n_step_targets(rewards, v_next, 0.5, 10),
+                               torch.tensor([[1 + 1 + 0.75 + 0.5 + 0.0625 * 40, 2 + 1.5 + 1 + 0.125 * 40,
+                                              3 + 2 + 0.25 * 40, 4 + 0.5 * 40]]))
+    with pytest.raises(ValueError, match="n_step must be at least 1"):
+        make_config("rili", n_step=0)
+
+
+def test_a_per_step_decoder_reads_each_step_alone():
+    from rili.agents.networks import Decoder
+
+    torch.manual_seed(0)
+    h, obs, act = 4, 2, 3
+    decoder = Decoder(h * (obs + act), 5, h, 16, per_step=True, obs_dim=obs)
+    states, actions, z = torch.randn(6, h, obs), torch.randn(6, h, act), torch.randn(6, 5)
+    rewards = decoder(torch.cat([states.reshape(6, -1), actions.reshape(6, -1)], -1), z)
+    assert rewards.shape == (6, h)
+    for t in range(h):
+        alone = decoder.net(torch.cat([states[:, t], actions[:, t], torch.full((6, 1), t / h), z], -1)).squeeze(-1)
+        torch.testing.assert_close(rewards[:, t], alone)
+    changed = states.clone()
+    changed[:, 2] += 1.0  # another state at step 2 changes that step's reward only
+    moved = decoder(torch.cat([changed.reshape(6, -1), actions.reshape(6, -1)], -1), z)
+    torch.testing.assert_close(moved[:, [0, 1, 3]], rewards[:, [0, 1, 3]])
+    assert not torch.allclose(moved[:, 2], rewards[:, 2])
+
+
+def test_latent_weight_decay_uses_adamw():
+    assert isinstance(Agent("circle", "rili", latent_weight_decay=0.01, **TINY).latent_opt, torch.optim.AdamW)
+    assert type(Agent("circle", "rili", recipe="paper", **TINY).latent_opt) is torch.optim.Adam

@@ -53,7 +53,8 @@ class Reference:
             with torch.no_grad():
                 linear.weight.copy_(w[e].t())
                 linear.bias.copy_(b[e, 0])
-            layers += [linear, nn.ReLU()] if i < 2 else [linear]
+            norm = [nn.LayerNorm(w.shape[2], elementwise_affine=False)] if critic.layer_norm and i < 2 else []
+            layers += [linear, *norm, nn.ReLU()] if i < 2 else [linear]
         return nn.Sequential(*layers)
 
     def encode(self, history):
@@ -98,13 +99,18 @@ class Reference:
 
         # Equation 2, one transition at a time would read: x_t = (s_t, t/H, z), and after the
         # last step of interaction n the next input is (s_0 of n + 1, 0, z of n + 1).
+        # With reward feedback x_t also holds r_{t-1} (0 at t = 0, and at the next interaction's start).
+        seen = w.rewards * cfg.reward_scale
         x, x_next = [], []
         for t in range(h):
-            x.append(torch.cat([w.obs[:, t], torch.full((b, 1), t / h), z], dim=-1))
+            fb = [seen[:, t - 1:t] if t else torch.zeros(b, 1)] if cfg.reward_feedback else []
+            x.append(torch.cat([w.obs[:, t], torch.full((b, 1), t / h), z, *fb], dim=-1))
             if t < h - 1:
-                x_next.append(torch.cat([w.next_obs[:, t], torch.full((b, 1), (t + 1) / h), z], dim=-1))
+                fb = [seen[:, t:t + 1]] if cfg.reward_feedback else []
+                x_next.append(torch.cat([w.next_obs[:, t], torch.full((b, 1), (t + 1) / h), z, *fb], dim=-1))
             else:
-                x_next.append(torch.cat([w.next_first_obs, torch.zeros(b, 1), z_next], dim=-1))
+                fb = [torch.zeros(b, 1)] if cfg.reward_feedback else []
+                x_next.append(torch.cat([w.next_first_obs, torch.zeros(b, 1), z_next, *fb], dim=-1))
         x, x_next = torch.stack(x, 1).reshape(b * h, -1), torch.stack(x_next, 1).reshape(b * h, -1)
         a = w.actions.reshape(b * h, -1)
         alpha = self.log_alpha.exp().detach()
@@ -113,7 +119,15 @@ class Reference:
             a_next, logp_next = self.sample(x_next)
             xa_next = torch.cat([x_next, a_next], -1)
             q_next = torch.min(self.q_target[0](xa_next), self.q_target[1](xa_next)).squeeze(-1)
-            target = rewards.reshape(-1) + cfg.gamma * (q_next - alpha * logp_next)
+            v_next = (q_next - alpha * logp_next).view(b, h)
+            # n-step targets, one step at a time: sum rewards until n steps or the interaction's end.
+            target = torch.zeros(b, h)
+            for t in range(h):
+                n = min(cfg.n_step, h - t)
+                for j in range(n):
+                    target[:, t] += cfg.gamma ** j * rewards[:, t + j]
+                target[:, t] += cfg.gamma ** n * v_next[:, t + n - 1]
+            target = target.reshape(-1)
         xa = torch.cat([x, a], -1)
         critic_loss = sum(F.mse_loss(q(xa).squeeze(-1), target) for q in self.q)
         self.critic_opt.zero_grad()
@@ -154,10 +168,15 @@ class Reference:
                 torch.testing.assert_close(ours, theirs, rtol=0, atol=atol)
 
 
-@pytest.mark.parametrize("recipe", ["paper", "default"])
+VARIANTS = {"paper": dict(recipe="paper"), "default": dict(recipe="default"),
+            "every-option": dict(recipe="paper", reward_feedback=True, n_step=4, critic_layer_norm=True,
+                                 per_step_decoder=True, entropy_target="normalized")}
+
+
+@pytest.mark.parametrize("variant", list(VARIANTS))
 @pytest.mark.parametrize("algorithm", ["rili", "sac", "oracle", "sili"])
-def test_fast_update_matches_the_plain_reference(algorithm, recipe):
-    agent = Agent("circle", algorithm, seed=3, recipe=recipe, **SMALL)
+def test_fast_update_matches_the_plain_reference(algorithm, variant):
+    agent = Agent("circle", algorithm, seed=3, **VARIANTS[variant], **SMALL)
     agent.learn(SMALL["warmup"], progress=False)  # a buffer of random interactions; no update yet
     reference = Reference(agent)
     reference.assert_same_weights(atol=0)
@@ -167,7 +186,9 @@ def test_fast_update_matches_the_plain_reference(algorithm, recipe):
         assert ours.keys() == theirs.keys()
         for key in ours:
             assert ours[key] == pytest.approx(theirs[key], rel=1e-4, abs=1e-6), (step, key)
-    reference.assert_same_weights(atol=1e-5)
+    # Adam turns float noise in a near-zero gradient into a step of up to lr: LayerNorm's
+    # gradients (every-option) have more of those, hence a looser bound there.
+    reference.assert_same_weights(atol=1e-4 if agent.config.critic_layer_norm else 1e-5)
 
 
 def test_ensemble_critic_is_two_ordinary_mlps():

@@ -38,6 +38,26 @@ CHECKPOINT_FORMAT = "rili-checkpoint-v1"
 PROBE_EVERY = 100  # interactions between measurements of the latent probe while training
 
 
+def n_step_targets(rewards: torch.Tensor, v_next: torch.Tensor, gamma: float, n: int) -> torch.Tensor:
+    """n-step soft Bellman targets for every step of B interactions, truncated at the boundary.
+
+    ``rewards`` (B, H): r_t of each step; ``v_next`` (B, H): the soft value of the input after
+    step t (after the last step: the next interaction's start). Step t sums the rewards of the
+    n_t = min(n, H - t) steps from t and bootstraps after them:
+    ``sum_{j < n_t} gamma^j r_{t+j} + gamma^{n_t} v_next[t + n_t - 1]``. So the value of how the
+    interaction ended — where the partner goes next — reaches every step of it in one backup,
+    with the next interaction's start (its state and latent) as the bootstrap point.
+    """
+    h = rewards.shape[1]
+    t = torch.arange(h, device=rewards.device)
+    steps = (h - t).clamp(max=n)
+    offset = t[:, None] - t[None, :]  # (j, t): j - t
+    weights = torch.where((offset >= 0) & (offset < steps[None, :]),
+                          gamma ** offset.clamp(min=0).to(rewards.dtype), torch.zeros((), dtype=rewards.dtype,
+                                                                                     device=rewards.device))
+    return rewards @ weights + gamma ** steps.to(rewards.dtype) * v_next[:, t + steps - 1]
+
+
 class Agent:
     """An ego agent for one environment and one algorithm (``sac``, ``oracle``, ``lili``, ``sili``, ``rili``).
 
@@ -100,7 +120,7 @@ class Agent:
             if cfg.latent == "learned":
                 self.encoder = Encoder(self.buffer.feature_dim, cfg.latent_dim, cfg.encoder_hidden).to(dev)
                 self.decoder = Decoder(self.horizon * (self.obs_dim + self.act_dim), cfg.latent_dim, self.horizon,
-                                       cfg.decoder_hidden).to(dev)
+                                       cfg.decoder_hidden, per_step=cfg.per_step_decoder, obs_dim=self.obs_dim).to(dev)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
         self.log_alpha = torch.tensor(math.log(cfg.alpha), device=dev, requires_grad=True)
@@ -115,8 +135,10 @@ class Agent:
         self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.lr, **adam)
 
         if cfg.latent == "learned":
-            self.latent_opt = torch.optim.Adam([*self.encoder.parameters(), *self.decoder.parameters()],
-                                               lr=cfg.latent_lr, **adam)
+            latent_params = [*self.encoder.parameters(), *self.decoder.parameters()]
+            self.latent_opt = (torch.optim.AdamW(latent_params, lr=cfg.latent_lr, weight_decay=cfg.latent_weight_decay,
+                                                 **adam) if cfg.latent_weight_decay > 0
+                               else torch.optim.Adam(latent_params, lr=cfg.latent_lr, **adam))
 
         h = self.horizon
         self._time = (torch.arange(h, device=dev, dtype=torch.float32) / h).view(1, h, 1)
@@ -339,7 +361,12 @@ class Agent:
         with torch.no_grad():
             a_next, logp_next = self.actor.sample(x_next, noise=noise_next)
             q_next = self.critic_target(x_next, a_next).amin(0)  # the twin critics' minimum
-            target = rewards + self.config.gamma * (q_next - alpha * logp_next)
+            if self.config.n_step == 1:
+                target = rewards + self.config.gamma * (q_next - alpha * logp_next)
+            else:
+                h = self.horizon
+                target = n_step_targets(rewards.view(-1, h), (q_next - alpha * logp_next).view(-1, h),
+                                        self.config.gamma, self.config.n_step).reshape(-1)
         q = self.critic(x, a)  # (2, B * H): both critics in one batched pass
         return (q - target).square().mean(-1).sum()  # MSE of Q1 plus MSE of Q2
 

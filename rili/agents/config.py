@@ -49,6 +49,12 @@ class AgentConfig:
             current interaction (0 at its first step). The rewards reveal how far the partner is,
             so the policy can correct an imprecise latent within the interaction.
         critic_layer_norm: LayerNorm (without affine weights) after each hidden layer of the critics.
+        n_step: the critic's targets sum up to n rewards before bootstrapping, never past the end
+            of the interaction (there they bootstrap into the next one's start); 1 is SAC's one-step
+            target (see :func:`rili.agents.agent.n_step_targets`).
+        per_step_decoder: the decoder predicts each step's reward from that step alone (see
+            :class:`~rili.agents.networks.Decoder`) instead of all H from the whole trajectory.
+        latent_weight_decay: decoupled weight decay (AdamW) of the encoder and decoder.
         reward_scale: rewards are multiplied by this before entering the losses (Circle's are ~ -100).
         warmup: interactions of uniformly random actions before updates start.
         updates_per_step: gradient updates per environment step (1, as in the paper).
@@ -75,6 +81,9 @@ class AgentConfig:
     entropy_target: str = "box"
     reward_feedback: bool = False
     critic_layer_norm: bool = False
+    per_step_decoder: bool = False
+    n_step: int = 1
+    latent_weight_decay: float = 0.0
     reward_scale: float = 0.01
     warmup: int = 20
     updates_per_step: float = 1.0
@@ -97,6 +106,8 @@ class AgentConfig:
             (self.alpha > 0, f"alpha must be positive, got {self.alpha}"),
             (self.entropy_target in ENTROPY_TARGETS,
              f"entropy_target must be one of {', '.join(ENTROPY_TARGETS)}, got {self.entropy_target!r}"),
+            (self.n_step >= 1, f"n_step must be at least 1, got {self.n_step}"),
+            (self.latent_weight_decay >= 0, f"latent_weight_decay must be >= 0, got {self.latent_weight_decay}"),
             (self.reward_scale > 0, f"reward_scale must be positive, got {self.reward_scale}"),
             (self.warmup >= 0, f"warmup must be >= 0, got {self.warmup}"),
             (self.updates_per_step >= 0, f"updates_per_step must be >= 0, got {self.updates_per_step}"),

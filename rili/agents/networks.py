@@ -78,14 +78,37 @@ class Encoder(nn.Module):
 
 
 class Decoder(nn.Module):
-    """D(xi^i, z^i) -> (r_1, ..., r_H): rewards of an interaction from its states, actions and z."""
+    """D(xi^i, z^i) -> (r_1, ..., r_H): rewards of an interaction from its states, actions and z.
 
-    def __init__(self, trajectory_dim: int, latent_dim: int, horizon: int, hidden: int = 64) -> None:
+    ``trajectory`` is xi flattened, (B, H * obs_dim) next states then (B, H * act_dim) actions.
+    The paper's decoder reads all of xi at once. With ``per_step`` one smaller MLP predicts each
+    step's reward from that step alone, r_t = D(s_{t+1}, a_t, t / H, z): the rewards of every rili
+    environment are per-step functions of the state, the action and the partner's strategy, and
+    a decoder that sees the whole trajectory can memorise a replay buffer's rewards instead of
+    reading them from z (measured: training error 0.03, held-out 0.12, on 3 000 interactions).
+    """
+
+    def __init__(self, trajectory_dim: int, latent_dim: int, horizon: int, hidden: int = 64,
+                 per_step: bool = False, obs_dim: int | None = None) -> None:
         super().__init__()
-        self.net = mlp(trajectory_dim + latent_dim, hidden, horizon)
+        self.horizon, self.per_step = horizon, per_step
+        if per_step:
+            if obs_dim is None:
+                raise ValueError("a per-step decoder needs obs_dim")
+            self.obs_dim, self.act_dim = obs_dim, trajectory_dim // horizon - obs_dim
+            self.net = mlp(self.obs_dim + self.act_dim + 1 + latent_dim, hidden, 1)
+            self.register_buffer("time", torch.arange(horizon, dtype=torch.float32).view(1, horizon, 1) / horizon)
+        else:
+            self.net = mlp(trajectory_dim + latent_dim, hidden, horizon)
 
     def forward(self, trajectory: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat([trajectory, z], dim=-1))
+        if not self.per_step:
+            return self.net(torch.cat([trajectory, z], dim=-1))
+        b, h = trajectory.shape[0], self.horizon
+        states, actions = trajectory.split([h * self.obs_dim, h * self.act_dim], dim=-1)
+        steps = torch.cat([states.view(b, h, self.obs_dim), actions.view(b, h, self.act_dim),
+                           self.time.expand(b, h, 1), z.unsqueeze(1).expand(b, h, z.shape[-1])], dim=-1)
+        return self.net(steps).squeeze(-1)
 
 
 class Actor(nn.Module):
