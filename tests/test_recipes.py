@@ -187,3 +187,23 @@ def test_a_per_step_decoder_reads_each_step_alone():
 def test_latent_weight_decay_uses_adamw():
     assert isinstance(Agent("circle", "rili", latent_weight_decay=0.01, **TINY).latent_opt, torch.optim.AdamW)
     assert type(Agent("circle", "rili", recipe="paper", **TINY).latent_opt) is torch.optim.Adam
+
+
+def test_a_slow_policy_encoder_follows_the_encoder_and_is_checkpointed(tmp_path):
+    agent = Agent("circle", "rili", policy_encoder_tau=0.1, **TINY)
+    assert agent.policy_encoder is not agent.encoder
+    before = [p.detach().clone() for p in agent.policy_encoder.parameters()]
+    agent.learn(TINY["warmup"], progress=False)
+    w = agent.buffer.sample(4, agent.config.history, agent.rng)
+    agent._update()
+    online = [p.detach() for p in agent.encoder.parameters()]
+    for b, p, o in zip(before, agent.policy_encoder.parameters(), online):
+        torch.testing.assert_close(p, b + 0.1 * (o - b))  # one Polyak step towards the trained encoder
+    hist = w.history[0]
+    torch.testing.assert_close(agent.latent(hist, {}), agent.policy_encoder(hist.unsqueeze(0))[0])
+    torch.testing.assert_close(agent.decoder_latent(hist), agent.encoder(hist.unsqueeze(0))[0])
+    loaded = Agent.load(agent.save(tmp_path / "c.pt"))
+    for p, q in zip(agent.policy_encoder.parameters(), loaded.policy_encoder.parameters()):
+        assert torch.equal(p, q)
+    plain = Agent("circle", "rili", recipe="paper", **TINY)
+    assert plain.policy_encoder is plain.encoder and "policy_encoder" not in plain.modules()

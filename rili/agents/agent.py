@@ -14,6 +14,7 @@ interaction's first state and latent strategy; ``evaluate`` measures cost per pa
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 import pickle
@@ -121,6 +122,11 @@ class Agent:
                 self.encoder = Encoder(self.buffer.feature_dim, cfg.latent_dim, cfg.encoder_hidden).to(dev)
                 self.decoder = Decoder(self.horizon * (self.obs_dim + self.act_dim), cfg.latent_dim, self.horizon,
                                        cfg.decoder_hidden, per_step=cfg.per_step_decoder, obs_dim=self.obs_dim).to(dev)
+        # The encoder whose z the policy and critics read: the encoder itself (the paper), or a
+        # slowly moving copy of it, so that the policy's input does not drift under it.
+        self.policy_encoder: Encoder | None = self.encoder
+        if self.encoder is not None and cfg.policy_encoder_tau is not None:
+            self.policy_encoder = copy.deepcopy(self.encoder).requires_grad_(False)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
         self.log_alpha = torch.tensor(math.log(cfg.alpha), device=dev, requires_grad=True)
@@ -158,10 +164,16 @@ class Agent:
         return torch.cat(features).unsqueeze(0)
 
     @torch.no_grad()
+    def decoder_latent(self, history: torch.Tensor) -> torch.Tensor:
+        """z of the encoder that the decoder is trained with, from a k-history (k, F): what scores
+        trajectories by the rewards the decoder predicts (RILI-Transfer)."""
+        return self.encoder(history.to(self.device).unsqueeze(0))[0]
+
+    @torch.no_grad()
     def latent(self, history: torch.Tensor, info: dict) -> torch.Tensor:
         """z for the interaction about to start: from the k-history (k, F) or the true strategy."""
         if self.config.latent == "learned":
-            return self.encoder(history.to(self.device).unsqueeze(0))[0]
+            return self.policy_encoder(history.to(self.device).unsqueeze(0))[0]
         if self.config.latent == "oracle":
             return torch.as_tensor(info["strategy"], dtype=torch.float32, device=self.device)
         return torch.zeros(0, device=self.device)
@@ -411,6 +423,9 @@ class Agent:
         # 1. The latent strategy of interaction n and of n + 1 (Equation 1 trains E and D).
         if cfg.latent == "learned":
             z, z_next, stats["decoder_loss"] = self.latent_update(w)
+            if self.policy_encoder is not self.encoder:
+                with torch.no_grad():
+                    z, z_next = self.policy_encoder.pair(w.window.to(dev))
         elif cfg.latent == "oracle":
             z, z_next = w.strategy.to(dev), w.next_strategy.to(dev)
         else:
@@ -440,6 +455,9 @@ class Agent:
 
         with torch.no_grad():
             torch._foreach_lerp_(list(self.critic_target.parameters()), list(self.critic.parameters()), cfg.tau)
+            if self.policy_encoder is not self.encoder:
+                torch._foreach_lerp_(list(self.policy_encoder.parameters()), list(self.encoder.parameters()),
+                                     cfg.policy_encoder_tau)
         self.updates_done += 1
         stats.update(critic_loss=critic_loss.detach(), actor_loss=actor_loss.detach(), alpha=alpha)
         return stats
@@ -520,6 +538,8 @@ class Agent:
                 "actor_opt": self.actor_opt, "critic_opt": self.critic_opt, "alpha_opt": self.alpha_opt}
         if self.encoder is not None:
             mods.update(encoder=self.encoder, decoder=self.decoder, latent_opt=self.latent_opt)
+        if self.policy_encoder is not self.encoder:
+            mods.update(policy_encoder=self.policy_encoder)
         return mods
 
     def state_dict(self) -> dict[str, Any]:

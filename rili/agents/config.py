@@ -52,6 +52,9 @@ class AgentConfig:
         n_step: the critic's targets sum up to n rewards before bootstrapping, never past the end
             of the interaction (there they bootstrap into the next one's start); 1 is SAC's one-step
             target (see :func:`rili.agents.agent.n_step_targets`).
+        policy_encoder_tau: if set, the policy and critics read z from a copy of the encoder that
+            follows it at this Polyak rate (like the target critics), so their input moves slowly;
+            the decoder (and RILI-Transfer's scoring) keep the encoder itself. None: the paper's.
         per_step_decoder: the decoder predicts each step's reward from that step alone (see
             :class:`~rili.agents.networks.Decoder`) instead of all H from the whole trajectory.
         latent_weight_decay: decoupled weight decay (AdamW) of the encoder and decoder.
@@ -83,6 +86,7 @@ class AgentConfig:
     critic_layer_norm: bool = False
     per_step_decoder: bool = False
     n_step: int = 1
+    policy_encoder_tau: float | None = None
     latent_weight_decay: float = 0.0
     reward_scale: float = 0.01
     warmup: int = 20
@@ -106,6 +110,8 @@ class AgentConfig:
             (self.alpha > 0, f"alpha must be positive, got {self.alpha}"),
             (self.entropy_target in ENTROPY_TARGETS,
              f"entropy_target must be one of {', '.join(ENTROPY_TARGETS)}, got {self.entropy_target!r}"),
+            (self.policy_encoder_tau is None or 0 < self.policy_encoder_tau <= 1,
+             f"policy_encoder_tau must lie in (0, 1] or be None, got {self.policy_encoder_tau}"),
             (self.n_step >= 1, f"n_step must be at least 1, got {self.n_step}"),
             (self.latent_weight_decay >= 0, f"latent_weight_decay must be >= 0, got {self.latent_weight_decay}"),
             (self.reward_scale > 0, f"reward_scale must be positive, got {self.reward_scale}"),

@@ -149,7 +149,7 @@ class Transfer:
 
     def latent(self, info: dict) -> torch.Tensor:
         """z for the next interaction, from the new partner's last k interactions."""
-        return self.agent.latent(self.buffer.recent_history(self.agent.config.history), info)
+        return self.agent.decoder_latent(self.buffer.recent_history(self.agent.config.history))
 
     def choose(self, z: torch.Tensor) -> tuple[int, bool, torch.Tensor]:
         """The bank row to execute under z: the decoder's best, or with probability epsilon_i one
