@@ -169,7 +169,7 @@ def test_every_algorithm_learns_a_few_interactions(algorithm):
 def test_critic_target_crosses_the_interaction_boundary_with_the_next_latent():
     """Eq. 2's discount runs across interactions: after the last step the critic bootstraps
     into s_0 of interaction n + 1 with z^{n+1}."""
-    agent = Agent("circle", "oracle", seed=0, **TINY)
+    agent = Agent("circle", "oracle", seed=0, recipe="paper", **TINY)  # one-step targets, no reward feedback
     agent.learn(6, progress=False)
     seen = {}
     sample = agent.buffer.sample

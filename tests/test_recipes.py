@@ -85,7 +85,7 @@ def test_transition_inputs_carry_the_previous_reward_and_reset_it_across_the_bou
     torch.testing.assert_close(x_next[:, -1, :2], w.next_first_obs)
     torch.testing.assert_close(x_next[:, -1, 3:5], w.next_strategy)
     # Without feedback the inputs are the same less that column.
-    plain = Agent("circle", "oracle", **TINY)
+    plain = Agent("circle", "oracle", reward_feedback=False, **TINY)
     px, px_next = plain.transition_inputs(w, w.strategy, w.next_strategy)
     torch.testing.assert_close(px, x.reshape(3 * h, -1)[:, :-1])
     torch.testing.assert_close(px_next, x_next.reshape(3 * h, -1)[:, :-1])

@@ -31,6 +31,8 @@ class Reference:
         self.q = [self._mlp(agent.critic, e) for e in range(2)]
         self.q_target = [self._mlp(agent.critic_target, e) for e in range(2)]
         self.encoder = copy.deepcopy(agent.encoder)
+        self.policy_encoder = (self.encoder if agent.policy_encoder is agent.encoder  # unless slowed
+                               else copy.deepcopy(agent.policy_encoder))
         self.decoder = copy.deepcopy(agent.decoder)
         self.log_alpha = agent.log_alpha.detach().clone().requires_grad_(True)
         adam = dict(foreach=False, fused=False)
@@ -57,10 +59,11 @@ class Reference:
             layers += [linear, *norm, nn.ReLU()] if i < 2 else [linear]
         return nn.Sequential(*layers)
 
-    def encode(self, history):
+    def encode(self, history, encoder=None):
         """The encoder as the paper's GRU: torch's own nn.GRU over the embedded interactions."""
-        _, last = self.encoder.gru(self.encoder.embed(history))
-        return self.encoder.head(last[-1])
+        encoder = self.encoder if encoder is None else encoder
+        _, last = encoder.gru(encoder.embed(history))
+        return encoder.head(last[-1])
 
     def sample(self, x):
         mean, log_std = self.actor.trunk(x).chunk(2, dim=-1)  # the plain MLP, nn.Linear layers
@@ -89,6 +92,9 @@ class Reference:
             self.latent_opt.step()
             out["decoder_loss"] = loss.item()
             z, z_next = z.detach(), z_next.detach()
+            if cfg.policy_encoder_tau is not None:  # the policy reads a slow copy's z
+                with torch.no_grad():
+                    z, z_next = self.encode(w.history, self.policy_encoder), self.encode(w.next_history, self.policy_encoder)
         elif cfg.latent == "oracle":
             z, z_next = w.strategy, w.next_strategy
         else:
@@ -151,6 +157,9 @@ class Reference:
             for q, q_target in zip(self.q, self.q_target):
                 for p, p_target in zip(q.parameters(), q_target.parameters()):
                     p_target.mul_(1 - cfg.tau).add_(cfg.tau * p)
+            if cfg.policy_encoder_tau is not None and self.encoder is not None:
+                for p, p_slow in zip(self.encoder.parameters(), self.policy_encoder.parameters()):
+                    p_slow.mul_(1 - cfg.policy_encoder_tau).add_(cfg.policy_encoder_tau * p)
         out.update(critic_loss=critic_loss.item(), actor_loss=actor_loss.item(), alpha=alpha.item())
         return out
 
@@ -163,8 +172,10 @@ class Reference:
                 torch.testing.assert_close(self._mlp(critic, e).state_dict(), q.state_dict(), rtol=0, atol=atol)
         torch.testing.assert_close(agent.log_alpha, self.log_alpha, rtol=0, atol=atol)
         if self.encoder is not None:
-            for ours, theirs in zip([*agent.encoder.parameters(), *agent.decoder.parameters()],
-                                    [*self.encoder.parameters(), *self.decoder.parameters()]):
+            for ours, theirs in zip([*agent.encoder.parameters(), *agent.decoder.parameters(),
+                                     *agent.policy_encoder.parameters()],
+                                    [*self.encoder.parameters(), *self.decoder.parameters(),
+                                     *self.policy_encoder.parameters()]):
                 torch.testing.assert_close(ours, theirs, rtol=0, atol=atol)
 
 
@@ -192,7 +203,7 @@ def test_fast_update_matches_the_plain_reference(algorithm, variant):
 
 
 def test_ensemble_critic_is_two_ordinary_mlps():
-    agent = Agent("circle", "sac", seed=0, **SMALL)
+    agent = Agent("circle", "sac", seed=0, recipe="paper", **SMALL)
     x, a = torch.randn(7, agent.obs_dim + 1), torch.randn(7, agent.act_dim)
     q1, q2 = agent.critic(x, a)
     for e, q in enumerate((q1, q2)):

@@ -13,8 +13,9 @@ from rili.agents.bank import build_bank
 from rili.agents.transfer import Transfer
 from rili.cli import main
 
+# The paper's recipe: these tests' expectations were set on it (the default one is tested in test_recipes.py).
 TINY = dict(hidden=16, encoder_hidden=16, decoder_hidden=16, batch_size=8, warmup=10, updates_per_step=0.1,
-            buffer_size=500)
+            buffer_size=500, recipe="paper")
 
 
 @pytest.fixture(scope="module")

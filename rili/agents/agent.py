@@ -571,7 +571,6 @@ class Agent:
         partners of your own, which are saved by name only when they cannot be pickled)."""
         state = read_checkpoint(path)
         config = dict(state["config"])
-        config.setdefault("recipe", "paper")  # checkpoints from before recipes were the paper's
         if device is not None:
             config["device"] = device
         algorithm = state["algorithm"]
@@ -630,4 +629,5 @@ def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
         raise ValueError(f"{path} is not a readable rili checkpoint (corrupt or truncated?): {exc}") from None
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{path} is not a rili checkpoint (expected format {CHECKPOINT_FORMAT})")
+    state["config"].setdefault("recipe", "paper")  # checkpoints from before recipes were the paper's
     return state

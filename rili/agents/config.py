@@ -145,7 +145,11 @@ ALGORITHMS: dict[str, dict[str, Any]] = {
 # measured in docs/results.md ("Training recipes").
 RECIPES: dict[str, dict[str, Any]] = {
     "paper": {},
-    "default": {"entropy_target": "normalized"},
+    "default": {
+        "entropy_target": "normalized",  # the temperature no longer drives the policy towards uniform
+        "reward_feedback": True,  # the policy corrects an imprecise latent within the interaction
+        "gamma": 0.95,  # a horizon of about two interactions: influence on the next one still pays
+    },
 }
 DEFAULT_RECIPE = "default"
 
