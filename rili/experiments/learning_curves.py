@@ -52,7 +52,9 @@ def train_specs(budget: Budget, seeds: int, envs: Sequence[str], recipes: Sequen
         if recipe not in RECIPES:
             raise ValueError(f"unknown recipe {recipe!r}; accepted: {', '.join(RECIPES)}")
     oracle_recipe = next((r for r in recipes if r != "paper"), recipes[0])
-    pairs = [("rili", r) for r in recipes] + [("oracle", oracle_recipe)]
+    # The paper's recipe last: on a budget cut short, the new recipe's curves are the ones done.
+    pairs = [("rili", r) for r in recipes if r != "paper"] + [("oracle", oracle_recipe)]
+    pairs += [("rili", "paper")] if "paper" in recipes else []
     return [TrainSpec(env=env, algorithm=algorithm, seed=seed, interactions=budget.curve_interactions[env],
                       env_kwargs={"switch_prob": SWITCH_PROB}, config={**budget.curve_agent, "recipe": recipe},
                       checkpoint_every=budget.checkpoint_every, eval_interactions=budget.curve_eval_interactions,
