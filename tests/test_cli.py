@@ -117,3 +117,27 @@ def test_demo_end_to_end_as_installed(tmp_path):
     for name in ("training.png", "training.pdf", "rili-circle.gif", "evaluation.txt"):
         assert (out / name).stat().st_size > 0
     assert "dynamics1" in (out / "evaluation.txt").read_text()
+
+
+def test_pretrained_models_load_everywhere_a_run_does(tmp_path, capsys, monkeypatch):
+    """A run shipped as pretrained:NAME is evaluated, rendered and adapted by name (here into a
+    temporary models folder; the package's own are listed by rili.pretrained.available())."""
+    import rili.pretrained as pretrained
+
+    run_dir = tmp_path / "run"
+    assert run(capsys, "train", "circle", "rili", "--interactions", "8", "--out", str(run_dir), "--no-progress",
+               *TINY)[0] == 0
+    monkeypatch.setattr(pretrained, "MODELS_DIR", tmp_path / "models")
+    monkeypatch.chdir(tmp_path)
+    info = pretrained.ship(run_dir, "circle", keep=5, evaluate=3)
+    assert info["buffer_kept"] == 5 and set(info["evaluation"]["mean_cost"]) == {"dynamics1", "dynamics2", "dynamics3"}
+    assert "circle" in pretrained.available()
+    code, stdout, _ = run(capsys, "evaluate", "pretrained:circle", "--interactions", "3", "--json")
+    assert code == 0 and json.loads(stdout)["interactions_trained"] == 8
+    assert run(capsys, "render", "circle", "--model", "pretrained:circle", "--interactions", "1",
+               "--out", str(tmp_path / "p.gif"))[0] == 0
+    assert run(capsys, "adapt", "pretrained:circle", "--partner", "new", "--method", "scratch",
+               "--interactions", "4", "--no-progress")[0] == 0
+    assert (tmp_path / "runs" / "pretrained-circle" / "adapt-new-scratch-s0" / "rewards.csv").exists()
+    code, _, err = run(capsys, "evaluate", "pretrained:chess")
+    assert code == 2 and "no pretrained model 'chess'; available: circle" in err

@@ -616,8 +616,11 @@ def portable_env_kwargs(env_kwargs: dict[str, Any]) -> dict[str, Any]:
 
 
 def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
-    """Load a checkpoint file, with a clear error if it is missing, corrupt or not rili's."""
-    path = Path(path)
+    """Load a checkpoint file (or a run directory's, or ``pretrained:NAME``, a model shipped in the
+    package: :mod:`rili.pretrained`), with a clear error if it is missing, corrupt or not rili's."""
+    from rili.pretrained import resolve
+
+    path = resolve(path)
     if path.is_dir():
         path = path / "checkpoint.pt"
     if not path.exists():

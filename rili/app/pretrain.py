@@ -34,9 +34,9 @@ from typing import Any, Sequence
 import torch
 
 from rili.app.models import BANK_FILE, DEFAULT_MODEL_DIR, load_agent, make_bank, portable_critic, save_bank
+from rili.pretrained import OPTIMISERS_DROPPED, slim_checkpoint
 
 ALGORITHMS = ("rili", "sili")
-OPTIMISERS_DROPPED = ("actor_opt", "critic_opt", "alpha_opt")
 
 
 def train(algorithm: str, run_dir: Path, interactions: int, seed: int = 0, progress: bool = True) -> None:
@@ -54,44 +54,16 @@ def train(algorithm: str, run_dir: Path, interactions: int, seed: int = 0, progr
         raise SystemExit(f"training {algorithm} failed")
 
 
-def trim_buffer(state: dict[str, Any], keep: int) -> dict[str, Any]:
-    """A buffer state holding only the newest ``keep`` interactions, each in its stream position.
-
-    Interaction ``n`` (global index) lies in slot ``n % capacity``; with the new capacity
-    ``keep`` it goes to ``n % keep``, and ``total`` stays, so sampling and histories behave as
-    in a buffer that has been overwriting its oldest interactions all along.
-    """
-    total, capacity = state["total"], state["capacity"]
-    n = min(total, capacity)
-    if keep >= n and keep >= capacity:
-        return state
-    keep = max(2, min(keep, n))
-    newest = torch.arange(total - keep, total)
-    old_slots, new_slots = newest % capacity, newest % keep
-    out = dict(state, capacity=keep)
-    for name in ("obs", "next_obs", "actions", "rewards", "features", "strategies", "partners", "position"):
-        tensor = state[name]
-        trimmed = torch.zeros((keep, *tensor.shape[1:]), dtype=tensor.dtype)
-        trimmed[new_slots] = tensor[old_slots]
-        out[name] = trimmed
-    return out
-
-
 def ship(run_dir: Path, out_dir: Path, keep: int, evaluate: int = 100) -> dict[str, Any]:
     """Slim the run's checkpoint into ``out_dir/checkpoint.pt`` (+ ``run.json``); returns run.json's content."""
     from rili.agents import Agent
     from rili.agents.agent import read_checkpoint
     from rili.io import atomic_torch_save, atomic_write_json
 
-    state = read_checkpoint(run_dir)
-    state["modules"] = dict(state["modules"])
+    state = slim_checkpoint(read_checkpoint(run_dir), keep)
     fresh = Agent(state["env"], state["algorithm"], env_kwargs=state["env_kwargs"], **state["config"]).modules()
-    for name in OPTIMISERS_DROPPED:  # fresh optimisers, as this rili makes them
-        state["modules"][name] = fresh[name].state_dict()
     for name in ("critic", "critic_target"):
         state["modules"][name] = portable_critic(state["modules"][name], fresh["critic"].state_dict())
-    state["buffer"] = trim_buffer(state["buffer"], keep)
-    state["config"] = dict(state["config"], buffer_size=state["buffer"]["capacity"])
     path = atomic_torch_save(state, out_dir / "checkpoint.pt")
     agent = load_agent(path)  # it must load as the app loads it
     save_bank(make_bank(agent), out_dir / BANK_FILE)  # k-means once here, not in every server

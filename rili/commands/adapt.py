@@ -13,7 +13,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from rili.agents.transfer import TransferConfig
 
     defaults = TransferConfig()
-    parser.add_argument("run", help="run directory (or checkpoint file) of the trained agent")
+    parser.add_argument("run", help="run directory (or checkpoint file) of the trained agent, or pretrained:NAME")
     parser.add_argument("--partner", required=True, help="the new partner, e.g. new")
     parser.add_argument("--method", required=True, help=f"one of {', '.join(METHODS)}")
     parser.add_argument("--interactions", type=int, default=500)
@@ -37,9 +37,13 @@ def run(args: argparse.Namespace) -> int:
 
     if args.method not in METHODS:
         raise ValueError(f"unknown method {args.method!r}; accepted: {', '.join(METHODS)}")
+    from rili.pretrained import PREFIX
+
+    agent = Agent.load(args.run)
     run_path = Path(args.run)
-    agent = Agent.load(run_path)
     run_dir = run_path if run_path.is_dir() else run_path.parent
+    if args.run.startswith(PREFIX):  # a shipped model: its adaptations go to ./runs, not into the package
+        run_dir = Path("runs") / f"pretrained-{args.run[len(PREFIX):]}"
     out = Path(args.out) if args.out else run_dir / f"adapt-{args.partner}-{args.method}-s{args.seed}"
     options = ({"bank_size": args.bank_size, "epsilon": args.epsilon,
                 "explore_interactions": args.explore_interactions, "replay": args.replay}
