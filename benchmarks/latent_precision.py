@@ -1,0 +1,66 @@
+"""How precisely can the encoder learn the partner's strategy from a fixed buffer, with no policy?
+
+    python benchmarks/latent_precision.py --updates 6000 --set per_step_decoder=true
+
+fills one buffer with 3 000 Circle interactions of random actions (seed 0) and another (seed 1),
+trains only RILI's encoder and decoder on the first (50 windows per update), and prints every 2 000
+updates the decoder's loss and the held-out linear probe's R^2 (z -> the partner's true position, on
+1 000 windows of the second buffer); at the end the k-NN and MLP probes' R^2 and the decoder's held-out
+reward error. docs/recipes.md ("The latent, measured offline") reports its figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+import torch
+
+from rili.agents import Agent
+from rili.agents.diagnostics import probe_r2
+from rili.commands.train import overrides
+
+
+def filled(seed: int, settings: dict) -> Agent:
+    agent = Agent("circle", "rili", seed=seed, recipe="paper", warmup=10**9, buffer_size=5000, threads=1, **settings)
+    agent.learn(3000, progress=False)  # warmup throughout: random actions, no update
+    return agent
+
+
+def main() -> None:
+    from sklearn.metrics import r2_score
+    from sklearn.neighbors import KNeighborsRegressor
+    from sklearn.neural_network import MLPRegressor
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--updates", type=int, default=6000)
+    parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    started = time.perf_counter()
+    agent, held = filled(0, overrides(args.set)), filled(1, overrides(args.set)).buffer
+    w_held = held.sample(1000, agent.config.history, np.random.default_rng(5))
+    for update in range(1, args.updates + 1):
+        _, _, loss = agent.latent_update(agent.buffer.sample(agent.config.batch_size, agent.config.history, agent.rng))
+        if update % 2000 == 0:
+            with torch.no_grad():
+                z = agent.encoder(w_held.history).numpy()
+            print(json.dumps({"updates": update, "decoder_rmse": round(float(loss) ** 0.5, 4),
+                              "probe_r2": round(probe_r2(z, w_held.strategy.numpy()), 4),
+                              "seconds": round(time.perf_counter() - started)}), flush=True)
+    with torch.no_grad():
+        z = agent.encoder(w_held.history).numpy()
+        predicted = agent.decoder(agent.decoder_input(w_held.next_obs, w_held.actions), agent.encoder(w_held.history))
+    s = w_held.strategy.numpy()
+    knn = KNeighborsRegressor(5).fit(z[:500], s[:500])
+    mlp = MLPRegressor(hidden_layer_sizes=(128, 128), max_iter=2000, random_state=0).fit(z[:500], s[:500])
+    rmse = float(((predicted - w_held.rewards * agent.config.reward_scale) ** 2).mean().sqrt())
+    print(json.dumps({"knn_r2": round(r2_score(s[500:], knn.predict(z[500:])), 4),
+                      "mlp_r2": round(r2_score(s[500:], mlp.predict(z[500:])), 4),
+                      "heldout_reward_rmse": round(rmse, 4)}))
+
+
+if __name__ == "__main__":
+    main()
