@@ -95,20 +95,20 @@ class CurveTask:
             strategies = np.concatenate([r["strategies"] for r in results.values()])
             r2 = probe_r2(latents, strategies) if agent.encoder is not None else float("nan")
             stored["marks"][str(point)] = {"costs": {p: r["mean_cost"] for p, r in results.items()},
-                                           "latent_r2": None if np.isnan(r2) else r2,
-                                           "seconds": _train_seconds(run_dir)}
+                                           "latent_r2": None if np.isnan(r2) else r2}
             atomic_write_json(path, stored)
-        return {"spec": spec, "marks": stored["marks"], "seconds": time.perf_counter() - started}
+        return {"spec": spec, "marks": stored["marks"], "seconds": time.perf_counter() - started,
+                "train_seconds": training_seconds(run_dir)}
 
 
-def _train_seconds(run_dir: Path) -> float | None:
-    """Training wall time so far, from the last row of ``progress.csv`` (it spans resumes only
-    within one process: a resumed run restarts its clock)."""
+def training_seconds(run_dir: Path) -> dict[int, float]:
+    """Training wall time up to each interaction, from the per-interaction seconds in
+    ``progress.csv`` (a resumed run's log keeps exactly the rows of the interactions kept)."""
     log = run_dir / "progress.csv"
     if not log.exists():
-        return None
-    frame = pd.read_csv(log, usecols=["seconds"])
-    return float(frame["seconds"].iloc[-1]) if len(frame) else None
+        return {}
+    frame = pd.read_csv(log, usecols=["interaction", "seconds"])
+    return dict(zip(frame["interaction"].astype(int), frame["seconds"].cumsum().astype(float)))
 
 
 def training_partners(env: str) -> list[str]:
@@ -144,7 +144,8 @@ def run(budget: Budget, seeds: int, ctx: Context, command: str = "", envs: Seque
             for partner, cost in mark["costs"].items():
                 rows.append({"env": spec.env, "method": spec.algorithm, "recipe": spec.config["recipe"],
                              "seed": spec.seed, "interactions": int(point), "partner": partner, "cost": cost,
-                             "latent_r2": mark["latent_r2"], "train_seconds": mark["seconds"]})
+                             "latent_r2": mark["latent_r2"],
+                             "train_seconds": result["train_seconds"].get(int(point), float("nan"))})
     frame = pd.DataFrame(rows).sort_values(["env", "method", "recipe", "seed", "interactions", "partner"])
     write_csv(frame, ctx.out / f"{NAME}.csv")
     plot(frame, planner, ctx.out / NAME)
@@ -160,14 +161,15 @@ def run(budget: Budget, seeds: int, ctx: Context, command: str = "", envs: Seque
 def per_seed(frame: pd.DataFrame) -> pd.DataFrame:
     """Mean cost over partners per (env, method, recipe, seed, interactions)."""
     keys = ["env", "method", "recipe", "seed", "interactions"]
-    return frame.groupby(keys, as_index=False).agg(cost=("cost", "mean"), latent_r2=("latent_r2", "first"))
+    return frame.groupby(keys, as_index=False).agg(cost=("cost", "mean"), latent_r2=("latent_r2", "first"),
+                                                   train_seconds=("train_seconds", "first"))
 
 
 def summary(frame: pd.DataFrame, planner: dict[str, float]) -> str:
     """A markdown table of the last mark: per method and recipe, the seeds' median and values."""
     seeds = per_seed(frame)
-    lines = ["| env | method | recipe | interactions | median cost | per seed | per partner (seed mean) | latent R^2 |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = ["| env | method | recipe | interactions | median cost | per seed | per partner (seed mean) | latent R^2 "
+             "| training s per seed |", "|---|---|---|---|---|---|---|---|---|"]
     for (env, method, recipe), group in seeds.groupby(["env", "method", "recipe"]):
         last = group["interactions"].max()
         at = group[group["interactions"] == last]
@@ -177,7 +179,8 @@ def summary(frame: pd.DataFrame, planner: dict[str, float]) -> str:
         lines.append(f"| {env} | {method} | {recipe} | {last} | {at['cost'].median():.0f} | "
                      f"{', '.join(f'{c:.0f}' for c in at['cost'])} | "
                      f"{', '.join(f'{p} {c:.0f}' for p, c in partners.items())} | "
-                     f"{', '.join(f'{v:.3f}' for v in r2) if len(r2) else '-'} |")
+                     f"{', '.join(f'{v:.3f}' for v in r2) if len(r2) else '-'} | "
+                     f"{', '.join(f'{v:.0f}' for v in at['train_seconds'])} |")
     lines.append("")
     lines += [f"Planner (knows the dynamics), {env}: {cost:.0f}" for env, cost in planner.items()]
     return "\n".join(lines) + "\n"
