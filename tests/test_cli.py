@@ -133,7 +133,9 @@ def test_pretrained_models_load_everywhere_a_run_does(tmp_path, capsys, monkeypa
     assert info["buffer_kept"] == 5 and set(info["evaluation"]["mean_cost"]) == {"dynamics1", "dynamics2", "dynamics3"}
     assert "circle" in pretrained.available()
     code, stdout, _ = run(capsys, "evaluate", "pretrained:circle", "--interactions", "3", "--json")
-    assert code == 0 and json.loads(stdout)["interactions_trained"] == 8
+    report = json.loads(stdout)
+    assert code == 0 and report["interactions_trained"] == 8 and report["recipe"] == "default"
+    assert isinstance(report["latent_r2"], float)  # the probe on the evaluation's 9 interactions
     assert run(capsys, "render", "circle", "--model", "pretrained:circle", "--interactions", "1",
                "--out", str(tmp_path / "p.gif"))[0] == 0
     assert run(capsys, "adapt", "pretrained:circle", "--partner", "new", "--method", "scratch",

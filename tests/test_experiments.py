@@ -331,7 +331,7 @@ def test_learning_curves_end_to_end(smoke_dir):
     methods = set(zip(frame["method"], frame["recipe"]))
     assert methods == {("rili", "paper"), ("rili", "default"), ("oracle", "default")}
     assert set(frame[frame["env"] == "tower"]["partner"]) == {"bottom-up", "top-down", "middle-out-a", "middle-out-b"}
-    assert frame[frame["method"] == "oracle"]["latent_r2"].isna().all()
+    assert (frame[frame["method"] == "oracle"]["latent_r2"] > 0.99).all()  # it is told the strategy
     assert frame[frame["method"] == "rili"]["latent_r2"].notna().all()
     assert paths["planner"]["tower"] == 0 and paths["planner"]["circle"] > 0
     assert "| circle | rili | paper |" in (out / "stats.md").read_text()

@@ -51,3 +51,12 @@ def buffer_latent_r2(agent: "Agent", samples: int = 512, seed: int = 0) -> float
     w = agent.buffer.sample(samples, agent.config.history, np.random.default_rng(seed))
     z = agent.policy_encoder(w.history.to(agent.device)).cpu().numpy()  # the z the policy reads
     return probe_r2(z, w.strategy.numpy(), seed)
+
+
+def evaluation_r2(results: dict[str, dict]) -> float | None:
+    """The probe on :meth:`~rili.agents.agent.Agent.evaluate`'s interactions, all partners pooled
+    (None for an agent without a latent; 1 for the Oracle, which is told the strategy)."""
+    latents = np.concatenate([np.asarray(r["latents"], dtype=np.float64) for r in results.values()])
+    strategies = np.concatenate([np.asarray(r["strategies"], dtype=np.float64) for r in results.values()])
+    r2 = probe_r2(latents, strategies)
+    return None if np.isnan(r2) else r2

@@ -18,15 +18,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from rili.agents import Agent
+    from rili.agents.diagnostics import evaluation_r2
 
     agent = Agent.load(args.run)
     results = agent.evaluate(partners=args.partner or None, interactions=args.interactions, seed=args.seed)
     summary = {name: {k: r[k] for k in ("mean_cost", "sem", "n")} for name, r in results.items()}
     average = sum(r["mean_cost"] for r in summary.values()) / len(summary)
+    r2 = evaluation_r2(results)
     if args.json:
         print(json.dumps({"env": agent.env_name, "algorithm": agent.algorithm,
-                          "interactions_trained": agent.interactions_done, "partners": summary,
-                          "average_cost": average}, indent=2))
+                          "recipe": agent.config.recipe, "interactions_trained": agent.interactions_done,
+                          "partners": summary, "average_cost": average, "latent_r2": r2}, indent=2))
     else:
         print(f"{agent.algorithm} on {agent.env_name} after {agent.interactions_done} interactions "
               f"(mean action, no switching, {args.interactions} interactions per partner)")
@@ -34,4 +36,6 @@ def run(args: argparse.Namespace) -> int:
         for name, r in summary.items():
             print(f"{name:<16}{r['mean_cost']:>10.1f}{r['sem']:>9.1f}")
         print(f"{'average':<16}{average:>10.1f}")
+        if r2 is not None:
+            print(f"latent probe: R^2 {r2:.3f} (held-out linear map from z to the partner's true strategy)")
     return 0

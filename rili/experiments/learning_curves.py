@@ -31,7 +31,7 @@ import numpy as np
 import pandas as pd
 
 from rili.agents.config import RECIPES
-from rili.agents.diagnostics import probe_r2
+from rili.agents.diagnostics import evaluation_r2
 from rili.experiments.budgets import Budget
 from rili.experiments.common import Context, footer, pyplot, save_figure, write_csv
 from rili.experiments.runs import TrainSpec, run_tasks
@@ -91,11 +91,8 @@ class CurveTask:
                 continue
             agent = train(replace(spec, interactions=point), run_dir)
             results = agent.evaluate(interactions=spec.eval_interactions, seed=spec.eval_seed)
-            latents = np.concatenate([r["latents"] for r in results.values()])
-            strategies = np.concatenate([r["strategies"] for r in results.values()])
-            r2 = probe_r2(latents, strategies) if agent.encoder is not None else float("nan")
             stored["marks"][str(point)] = {"costs": {p: r["mean_cost"] for p, r in results.items()},
-                                           "latent_r2": None if np.isnan(r2) else r2}
+                                           "latent_r2": evaluation_r2(results)}
             atomic_write_json(path, stored)
         return {"spec": spec, "marks": stored["marks"], "seconds": time.perf_counter() - started,
                 "train_seconds": training_seconds(run_dir)}
