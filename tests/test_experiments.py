@@ -340,6 +340,13 @@ def test_learning_curves_end_to_end(smoke_dir):
     before = curve.stat().st_mtime_ns
     run_experiment("learning-curves", budget="smoke", out=out, envs=["circle", "tower"])
     assert curve.stat().st_mtime_ns == before
+    # Reported as far as it got: asked for two seeds, the one trained is what the report holds.
+    from rili.experiments.common import make_context
+    from rili.experiments.learning_curves import report
+
+    partial = report(smoke, 2, make_context("learning-curves", "smoke", smoke_dir / "partial", smoke_dir / "runs"),
+                     envs=["circle"])
+    assert set(pd.read_csv(partial["csv"])["seed"]) == {0}
 
 
 def test_experiments_refuse_unknown_recipes_and_misplaced_options(tmp_path):

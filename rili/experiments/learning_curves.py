@@ -94,8 +94,7 @@ class CurveTask:
             stored["marks"][str(point)] = {"costs": {p: r["mean_cost"] for p, r in results.items()},
                                            "latent_r2": evaluation_r2(results)}
             atomic_write_json(path, stored)
-        return {"spec": spec, "marks": stored["marks"], "seconds": time.perf_counter() - started,
-                "train_seconds": training_seconds(run_dir)}
+        return {"spec": spec, "marks": stored["marks"], "seconds": time.perf_counter() - started}
 
 
 def training_seconds(run_dir: Path) -> dict[int, float]:
@@ -120,30 +119,44 @@ def training_partners(env: str) -> list[str]:
 
 def run(budget: Budget, seeds: int, ctx: Context, command: str = "", envs: Sequence[str] = ("circle",),
         recipes: Sequence[str] = ("paper", "default")) -> dict[str, Any]:
-    """Train and evaluate at every mark, then write the CSV, the figure and stats.md."""
+    """Train and evaluate at every mark (and the planner), then :func:`report`."""
     for env in envs:
         if env not in ENVS:
             raise ValueError(f"unknown environment {env!r} for learning curves; accepted: {', '.join(ENVS)}")
-    specs = train_specs(budget, seeds, envs, recipes)
     from rili.experiments.changing_partners import UpperBoundTask
 
+    specs = train_specs(budget, seeds, envs, recipes)
     curves = [CurveTask(s, str(ctx.runs), tuple(marks(s.interactions, budget.curve_marks))) for s in specs]
     bounds = [UpperBoundTask(env, partner, budget.planner[env], str(ctx.out))
               for env in envs if env in PLANNED_ENVS for partner in training_partners(env)]
-    done = run_tasks([*curves, *bounds], jobs=ctx.jobs, address=ctx.address)
-    results, planned = done[:len(curves)], iter(done[len(curves):])
-    planner = {env: float(np.mean([np.mean(next(planned)) for _ in training_partners(env)]))
-               if env in PLANNED_ENVS else 0.0 for env in envs}  # Tower: 0, every block in place
+    run_tasks([*curves, *bounds], jobs=ctx.jobs, address=ctx.address)
+    return report(budget, seeds, ctx, command, envs, recipes)
+
+
+def report(budget: Budget, seeds: int, ctx: Context, command: str = "", envs: Sequence[str] = ("circle",),
+           recipes: Sequence[str] = ("paper", "default")) -> dict[str, Any]:
+    """Write the CSV, the figure and stats.md from what the runs hold on disk: every mark evaluated
+    so far (so an experiment stopped part way can be reported as far as it got)."""
+    from rili.experiments.changing_partners import UpperBoundTask
+
     rows = []
-    for result in results:
-        spec = result["spec"]
-        for point, mark in result["marks"].items():
+    for spec in train_specs(budget, seeds, envs, recipes):
+        run_dir = Path(ctx.runs) / NAME / spec.name
+        stored = read_if_matching(run_dir / CURVE_FILE, {"settings": {
+            "interactions": spec.eval_interactions, "seed": spec.eval_seed, "policy": "mean"}})
+        seconds = training_seconds(run_dir)
+        for point, mark in (stored or {"marks": {}})["marks"].items():
             for partner, cost in mark["costs"].items():
                 rows.append({"env": spec.env, "method": spec.algorithm, "recipe": spec.config["recipe"],
                              "seed": spec.seed, "interactions": int(point), "partner": partner, "cost": cost,
-                             "latent_r2": mark["latent_r2"],
-                             "train_seconds": result["train_seconds"].get(int(point), float("nan"))})
+                             "latent_r2": mark["latent_r2"], "train_seconds": seconds.get(int(point), float("nan"))})
+    if not rows:
+        raise ValueError(f"no learning-curve evaluations under {Path(ctx.runs) / NAME} for these settings")
     frame = pd.DataFrame(rows).sort_values(["env", "method", "recipe", "seed", "interactions", "partner"])
+    envs = [env for env in envs if env in set(frame["env"])]
+    planner = {env: float(np.mean([np.mean(UpperBoundTask(env, p, budget.planner[env], str(ctx.out))())
+                                   for p in training_partners(env)]))
+               if env in PLANNED_ENVS else 0.0 for env in envs}  # Tower: 0, every block in place
     write_csv(frame, ctx.out / f"{NAME}.csv")
     plot(frame, planner, ctx.out / NAME)
     text = (f"# Learning curves (budget `{budget.name}`, {seeds} seed(s), recipes {', '.join(recipes)})\n\n"
