@@ -12,10 +12,13 @@ from rili.plots import plot_training, read_costs
 # Mean cost per interaction of an agent that never moves, on Dynamics 1-3 (measured beside the
 # authors' implementation: docs/results.md, "The authors' implementation, measured here").
 STAND_STILL_COST = 1064
+# Enough for the default recipe's cost to halve (docs/recipes.md): about five minutes on 2 cores.
+DEFAULT_INTERACTIONS = 1500
 
 
-def run_demo(out: str | Path = "demo", interactions: int = 600, seed: int = 0, progress: bool = True) -> dict:
-    """Train RILI on Circle with Dynamics 1-3 (switching with probability 0.01) for ``interactions``,
+def run_demo(out: str | Path = "demo", interactions: int = DEFAULT_INTERACTIONS, seed: int = 0,
+             progress: bool = True) -> dict:
+    """Train RILI (the default recipe) on Circle with Dynamics 1-3 (switching with probability 0.01) for ``interactions``,
     then write ``training.png`` (cost against interaction), ``rili-circle.gif`` (the learned behaviour
     with each partner) and ``evaluation.txt``. A rerun resumes the run in ``out/run``."""
     out = Path(out)
@@ -30,7 +33,7 @@ def run_demo(out: str | Path = "demo", interactions: int = 600, seed: int = 0, p
     train_seconds = time.perf_counter() - started
 
     curve = plot_training({"RILI": read_costs(run_dir / "progress.csv")}, out / "training.png",
-                          title="RILI on Circle, Dynamics 1-3 switching (p = 0.01)",
+                          title=f"RILI ({agent.config.recipe} recipe) on Circle, Dynamics 1-3 switching (p = 0.01)",
                           reference={"never moving": STAND_STILL_COST})
     results = agent.evaluate(interactions=50)
     frames = []

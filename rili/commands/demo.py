@@ -8,8 +8,11 @@ HELP = "a short RILI training on Circle, ending in a plot and a GIF"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    from rili.demo import DEFAULT_INTERACTIONS
+
     p.add_argument("--out", default="demo", help="where to write (default ./demo)")
-    p.add_argument("--interactions", type=int, default=600)
+    p.add_argument("--interactions", type=int, default=DEFAULT_INTERACTIONS,
+                   help=f"training interactions (default {DEFAULT_INTERACTIONS})")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-progress", action="store_true")
 
