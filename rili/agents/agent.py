@@ -8,7 +8,8 @@ with it) and :meth:`Agent.observe` stores the finished interaction and takes the
 updates; :meth:`Agent.learn` is that cycle in a loop, with logging and checkpoints.
 ``_update`` is the paper's method in one place — the encoder/decoder step on Equation 1, then
 SAC on Equation 2, whose critic bootstraps across the boundary of an interaction into the next
-interaction's first state and latent strategy; ``evaluate`` measures cost per partner;
+interaction's first state and latent strategy (with the recipe's options: the previous step's reward
+as an input, n-step targets, a slowly moving encoder for the policy); ``evaluate`` measures cost per partner;
 ``save``/``load`` hold everything needed to resume.
 """
 

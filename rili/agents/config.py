@@ -8,7 +8,9 @@ sili     LILI plus a reward for a stable latent (penalises the change of z betwe
 rili     a learned latent from a GRU over the last k = 4 interactions
 =======  ===========================================================================
 
-A new variant is one more entry in :data:`ALGORITHMS`.
+A new variant is one more entry in :data:`ALGORITHMS`. Every algorithm trains under one of the
+:data:`RECIPES` — ``paper`` (the paper's setting exactly) or ``default`` (faster learning; what
+each of its changes bought is in docs/recipes.md) — so the comparison between algorithms stays fair.
 """
 
 from __future__ import annotations
