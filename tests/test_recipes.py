@@ -207,3 +207,17 @@ def test_a_slow_policy_encoder_follows_the_encoder_and_is_checkpointed(tmp_path)
         assert torch.equal(p, q)
     plain = Agent("circle", "rili", recipe="paper", **TINY)
     assert plain.policy_encoder is plain.encoder and "policy_encoder" not in plain.modules()
+
+
+def test_short_interactions_get_a_floor_of_updates():
+    tower = dict(TINY, warmup=2)
+    plain = Agent("tower", "sac", recipe="paper", **tower)  # H = 1: one update per interaction
+    floored = Agent("tower", "sac", recipe="paper", min_updates_per_interaction=3, **tower)
+    for agent in (plain, floored):
+        agent.learn(6, progress=False)
+    assert (plain.updates_done, floored.updates_done) == (4, 12)  # 4 interactions after warmup
+    circle = Agent("circle", "sac", recipe="paper", min_updates_per_interaction=3, **TINY)
+    circle.learn(TINY["warmup"] + 1, progress=False)
+    assert circle.updates_done == circle.horizon  # H = 10 updates exceed the floor
+    with pytest.raises(ValueError, match="min_updates_per_interaction"):
+        make_config("rili", min_updates_per_interaction=-1)

@@ -267,7 +267,8 @@ class Agent:
         """Learn from a finished interaction: store it, count it, and take the updates now due.
 
         Updates begin after warmup, once the buffer holds a window, at ``updates_per_step``
-        per environment step (the fraction carried over to the next interaction). Returns the
+        per environment step but at least ``min_updates_per_interaction`` per interaction (the
+        fraction carried over to the next interaction). Returns the
         mean of each loss over the updates taken (empty if none).
         """
         cfg = self.config
@@ -275,7 +276,7 @@ class Agent:
         self.interactions_done += 1
         if self.interactions_done <= cfg.warmup or not self.buffer.can_sample():
             return {}
-        self._update_credit += cfg.updates_per_step * self.horizon
+        self._update_credit += max(cfg.updates_per_step * self.horizon, cfg.min_updates_per_interaction)
         n = int(self._update_credit)
         sums: dict[str, torch.Tensor] = {}
         for _ in range(n):

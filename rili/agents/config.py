@@ -63,6 +63,8 @@ class AgentConfig:
         reward_scale: rewards are multiplied by this before entering the losses (Circle's are ~ -100).
         warmup: interactions of uniformly random actions before updates start.
         updates_per_step: gradient updates per environment step (1, as in the paper).
+        min_updates_per_interaction: a floor on the updates per interaction, for short interactions
+            (Tower's H = 1 gets one update per interaction from ``updates_per_step`` alone).
         buffer_size: interactions kept in the replay buffer.
         device: ``"cpu"`` or ``"cuda"``.
         threads: torch intra-op threads (``None``: leave torch's default).
@@ -93,6 +95,7 @@ class AgentConfig:
     reward_scale: float = 0.01
     warmup: int = 20
     updates_per_step: float = 1.0
+    min_updates_per_interaction: float = 0.0
     buffer_size: int = 100_000
     device: str = "cpu"
     threads: int | None = None
@@ -118,6 +121,8 @@ class AgentConfig:
             (self.latent_weight_decay >= 0, f"latent_weight_decay must be >= 0, got {self.latent_weight_decay}"),
             (self.reward_scale > 0, f"reward_scale must be positive, got {self.reward_scale}"),
             (self.warmup >= 0, f"warmup must be >= 0, got {self.warmup}"),
+            (self.min_updates_per_interaction >= 0,
+             f"min_updates_per_interaction must be >= 0, got {self.min_updates_per_interaction}"),
             (self.updates_per_step >= 0, f"updates_per_step must be >= 0, got {self.updates_per_step}"),
             (self.buffer_size >= 2, f"buffer_size must be at least 2 interactions, got {self.buffer_size}"),
             (self.device == "cpu" or self.device.startswith("cuda"), f"device must be 'cpu' or 'cuda[:N]', got {self.device!r}"),
