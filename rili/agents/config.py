@@ -156,6 +156,7 @@ RECIPES: dict[str, dict[str, Any]] = {
         "entropy_target": "normalized",  # the temperature no longer drives the policy towards uniform
         "reward_feedback": True,  # the policy corrects an imprecise latent within the interaction
         "gamma": 0.95,  # a horizon of about two interactions: influence on the next one still pays
+        "min_updates_per_interaction": 10,  # Tower (H = 1) learns from 10 updates per interaction, not 1
     },
 }
 DEFAULT_RECIPE = "default"
