@@ -94,7 +94,7 @@ def ship(run_dir: str | os.PathLike, name: str, keep: int = 1000, evaluate: int 
     agent = Agent.load(path)  # it must load as users load it
     results = agent.evaluate(interactions=evaluate)
     run = json.loads((run_dir / "run.json").read_text()) if (run_dir / "run.json").exists() else {}
-    info = {"made_by": f"python -m rili.pretrained {run_dir} {name} --keep {keep}", "train": run,
+    info = {"made_by": f"python -m rili.pretrained RUN {name} --keep {keep}", "run": run_dir.name, "train": run,
             "interactions_trained": agent.interactions_done, "buffer_kept": agent.buffer.capacity,
             "dropped_optimiser_moments": list(OPTIMISERS_DROPPED),
             "evaluation": {"interactions_per_partner": evaluate, "seed": 12345, "policy": "mean action, no switching",
