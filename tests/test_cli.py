@@ -143,3 +143,11 @@ def test_pretrained_models_load_everywhere_a_run_does(tmp_path, capsys, monkeypa
     assert (tmp_path / "runs" / "pretrained-circle" / "adapt-new-scratch-s0" / "rewards.csv").exists()
     code, _, err = run(capsys, "evaluate", "pretrained:chess")
     assert code == 2 and "no pretrained model 'chess'; available: circle" in err
+
+
+def test_the_shipped_circle_model_has_learned(capsys):
+    """pretrained:circle on a fresh install: RILI after 3 000 interactions of the default recipe."""
+    code, stdout, _ = run(capsys, "evaluate", "pretrained:circle", "--interactions", "30", "--json")
+    report = json.loads(stdout)
+    assert code == 0 and report["recipe"] == "default" and report["interactions_trained"] == 3000
+    assert report["average_cost"] < 0.6 * 1064  # an agent that never moves costs about 1 064
