@@ -215,8 +215,10 @@ def plot(frame: pd.DataFrame, planner: dict[str, float], stem: str | Path) -> li
         ax.set_ylabel("evaluation cost per interaction")
         ax.grid(alpha=0.3)
     handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=len(labels), frameon=False, fontsize=9)
-    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    columns = min(len(labels), 2 * len(envs))  # a single panel's legend in two columns, so it fits
+    rows = -(-len(labels) // columns)
+    fig.legend(handles, labels, loc="lower center", ncol=columns, frameon=False, fontsize=9)
+    fig.tight_layout(rect=(0, 0.05 + 0.05 * rows, 1, 1))
     paths = save_figure(fig, stem)
     plt.close(fig)
     return paths
