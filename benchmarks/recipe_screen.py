@@ -1,11 +1,12 @@
 """Screen a change to the training recipe: one training, evaluated along the way.
 
-    python benchmarks/recipe_screen.py circle rili 3000 --seed 0 --set reward_feedback=true gamma=0.95
+    python benchmarks/recipe_screen.py circle rili 3000 --seed 0 --set entropy_target=normalized reward_feedback=true
 
 trains ``Agent(ENV, ALGO, recipe=--recipe, threads=1, **--set)`` and, at 500, 1 000, 1 500, 2 000, 3 000 ...
 interactions, prints one JSON line: the evaluation (mean action, no switching, 190 interactions per
 partner, seed 12345) per partner and its mean, the mean training cost of the last 250 interactions, the
-temperature, the latent probe's R^2 and the seconds so far. The table in docs/recipes.md was made with it
+temperature, the latent probe's R^2 and the seconds so far. The table in docs/recipes.md was made with an earlier
+form of it (the same trainings and evaluations, without the probe)
 (two such runs side by side, one thread each). One seed is a screen, not a result: the learning curves
 (``rili experiment learning-curves``) are the measurement.
 """
