@@ -149,7 +149,7 @@ ALGORITHMS: dict[str, dict[str, Any]] = {
 
 # The training recipes: overrides of AgentConfig's defaults (the paper's), shared by every
 # algorithm alike so that comparisons between algorithms stay fair. What each change bought is
-# measured in docs/results.md ("Training recipes").
+# measured in docs/recipes.md.
 RECIPES: dict[str, dict[str, Any]] = {
     "paper": {},
     "default": {
