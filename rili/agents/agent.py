@@ -271,19 +271,26 @@ class Agent:
         fraction carried over to the next interaction). Returns the
         mean of each loss over the updates taken (empty if none).
         """
-        cfg = self.config
-        self.buffer.add(record)
-        self.interactions_done += 1
-        if self.interactions_done <= cfg.warmup or not self.buffer.can_sample():
-            return {}
-        self._update_credit += max(cfg.updates_per_step * self.horizon, cfg.min_updates_per_interaction)
-        n = int(self._update_credit)
+        n = self.store(record)
         sums: dict[str, torch.Tensor] = {}
         for _ in range(n):
             for key, value in self._update().items():
                 sums[key] = sums.get(key, 0.0) + value
-        self._update_credit -= n
         return {key: float(value) / n for key, value in sums.items()} if n else {}
+
+    def store(self, record: InteractionRecord) -> int:
+        """Add a finished interaction to the buffer and count it; return the number of updates
+        now due (:meth:`observe` takes them; a :class:`~rili.agents.population.Population` takes
+        its members' together)."""
+        cfg = self.config
+        self.buffer.add(record)
+        self.interactions_done += 1
+        if self.interactions_done <= cfg.warmup or not self.buffer.can_sample():
+            return 0
+        self._update_credit += max(cfg.updates_per_step * self.horizon, cfg.min_updates_per_interaction)
+        n = int(self._update_credit)
+        self._update_credit -= n
+        return n
 
     def learn(self, interactions: int, progress: bool = True, log_dir: str | os.PathLike | None = None,
               checkpoint_every: int | None = None, callback: Callable[["Agent", dict], None] | None = None) -> "Agent":
@@ -316,11 +323,7 @@ class Agent:
                 record = self.run_interaction(self.env, obs, info, self.next_latent(info))
                 losses = self.observe(record)
                 recent_costs.append(record.cost)
-                row = {"interaction": self.interactions_done, "partner": record.partner, "cost": record.cost,
-                       "seconds": time.perf_counter() - started, **losses}
-                if self.encoder is not None and self.interactions_done % PROBE_EVERY == 0:
-                    # How well z knows the partner's true strategy (rili.agents.diagnostics).
-                    row["latent_r2"] = buffer_latent_r2(self)
+                row = self.progress_row(record, losses, time.perf_counter() - started)
                 if log is not None:
                     log.write(row)
                 if callback is not None:
@@ -339,6 +342,15 @@ class Agent:
         if log_dir is not None:
             self.save(Path(log_dir) / "checkpoint.pt")
         return self
+
+    def progress_row(self, record: InteractionRecord, losses: dict[str, float], seconds: float) -> dict[str, Any]:
+        """The training log's row for the interaction just observed (every ``PROBE_EVERY``
+        interactions with the latent probe's R^2: how well z knows the partner's true strategy)."""
+        row = {"interaction": self.interactions_done, "partner": record.partner, "cost": record.cost,
+               "seconds": seconds, **losses}
+        if self.encoder is not None and self.interactions_done % PROBE_EVERY == 0:
+            row["latent_r2"] = buffer_latent_r2(self)
+        return row
 
     @staticmethod
     def decoder_input(next_obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
@@ -384,15 +396,16 @@ class Agent:
         q = self.critic(x, a)  # (2, B * H): both critics in one batched pass
         return (q - target).square().mean(-1).sum()  # MSE of Q1 plus MSE of Q2
 
-    def actor_loss(self, x: torch.Tensor, noise: torch.Tensor,
-                   alpha: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """SAC's actor loss at a ~ pi(x) (drawn with ``noise``) and the temperature's loss.
+    def actor_loss(self, x: torch.Tensor, noise: torch.Tensor, alpha: torch.Tensor,
+                   log_alpha: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """SAC's actor loss at a ~ pi(x) (drawn with ``noise``) and the loss of the temperature
+        ``log_alpha`` (whose value, detached, is ``alpha``).
 
         The critic's weights get no gradient here (only the actions do), and the two losses touch
         disjoint parameters, so one backward pass of their sum serves both."""
         a_new, logp = self.actor.sample(x, noise=noise)
         actor_loss = (alpha * logp - self.critic(x, a_new, grad_weights=False).amin(0)).mean()
-        alpha_loss = -(self.log_alpha * (logp.detach() + self.target_entropy)).mean()
+        alpha_loss = -(log_alpha * (logp.detach() + self.target_entropy)).mean()
         return actor_loss, alpha_loss
 
     def transition_inputs(self, w: Windows, z: torch.Tensor, z_next: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -447,7 +460,7 @@ class Agent:
         self.critic_opt.step()
 
         noise = torch.randn((b * h, self.act_dim), generator=self.torch_rng).to(dev)
-        actor_loss, alpha_loss = self.actor_loss(x, noise, alpha)
+        actor_loss, alpha_loss = self.actor_loss(x, noise, alpha, self.log_alpha)
         self.actor_opt.zero_grad(set_to_none=True)
         self.alpha_opt.zero_grad(set_to_none=True)
         (actor_loss + alpha_loss if cfg.autotune_alpha else actor_loss).backward()
