@@ -13,9 +13,9 @@ from __future__ import annotations
 import json
 import os
 import time
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 from rili.io import atomic_write_json, plain
 
@@ -136,4 +136,53 @@ def train(spec: RunSpec, run_dir: str | os.PathLike, progress: bool = False,
     return agent
 
 
-__all__ = ["RUN_FILE", "TRAINED_FILE", "RunSpec", "check_run_dir", "is_trained", "read_run", "resolved_config", "train"]
+def train_population(specs: Sequence[RunSpec], directory: str | os.PathLike, progress: bool = False,
+                     report: Callable[[str], None] | None = None) -> Any:
+    """Train ``specs`` — one training at different seeds — as one
+    :class:`~rili.agents.population.Population` into ``directory``, continuing it if it is there;
+    return the trained population.
+
+    The member with seed K is the ordinary run directory ``directory/seed-K`` (``run.json``,
+    ``checkpoint.pt``, ``progress.csv``, ``trained.json``), as :func:`train` would write it.
+    """
+    from rili.agents.population import POPULATION_FILE, Population, check_seeds, member_dir
+
+    specs = list(specs)
+    if not specs:
+        raise ValueError("a population needs at least one training")
+    check_seeds(s.seed for s in specs)
+    lead = specs[0]
+    for spec in specs[1:]:
+        if replace(spec, seed=lead.seed) != lead:
+            raise ValueError(f"a population's trainings differ only in their seeds; seed {spec.seed} differs "
+                             f"from seed {lead.seed} in more")
+    directory = Path(directory)
+    for spec in specs:
+        if (member_dir(directory, spec.seed) / RUN_FILE).exists():
+            check_run_dir(spec, member_dir(directory, spec.seed))
+    if (directory / POPULATION_FILE).exists():
+        population = Population.load(directory)
+        if population.seeds != [s.seed for s in specs]:
+            raise ValueError(f"{directory} holds a population of seeds {population.seeds}, not "
+                             f"{[s.seed for s in specs]}; use another directory")
+    else:
+        population = Population(lead.env, lead.algorithm, seeds=[s.seed for s in specs],
+                                env_kwargs=dict(lead.env_kwargs), **lead.config)
+    for spec in specs:
+        atomic_write_json(member_dir(directory, spec.seed) / RUN_FILE, spec.record())
+    remaining = max(0, lead.interactions - population.interactions_done)
+    if report is not None:
+        report(f"training {lead.algorithm} on {lead.env}, seeds {population.seeds}: interactions "
+               f"{population.interactions_done} -> {lead.interactions}, into {directory}")
+    started = time.perf_counter()
+    if remaining > 0:
+        population.learn(remaining, progress=progress, log_dir=directory, checkpoint_every=lead.checkpoint_every)
+    for spec in specs:
+        atomic_write_json(member_dir(directory, spec.seed) / TRAINED_FILE, {
+            "interactions": population.interactions_done, "seconds_last_session": time.perf_counter() - started,
+            "population": population.seeds})
+    return population
+
+
+__all__ = ["RUN_FILE", "TRAINED_FILE", "RunSpec", "check_run_dir", "is_trained", "read_run", "resolved_config", "train",
+           "train_population"]

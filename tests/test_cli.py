@@ -65,12 +65,43 @@ def test_render_random_actions(env, tmp_path, capsys):
     (["evaluate", "/nonexistent/run"], "no checkpoint"),
     (["train", "--resume", "/nonexistent/run"], "not a run directory"),
     (["train", "circle", "rili", "--device", "cpu", "--set", "device=cuda"], "--device cpu and --set device=cuda disagree"),
+    (["train", "circle", "sac", "--seeds", "1", "1"], "--seeds: seeds must differ, got [1] more than once"),
+    (["train", "circle", "sac", "--seeds", "0", "-3"], "--seeds: seeds must be >= 0"),
+    (["train", "circle", "sac", "--seed", "1", "--seeds", "2"], "give --seed or --seeds, not both"),
 ])
 def test_bad_input_is_one_clear_line(argv, message, capsys):
     code, _, err = run(capsys, *argv)
     assert code == 2
     assert message in err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_population_trains_into_ordinary_run_directories_and_resumes(tmp_path, capsys):
+    out = tmp_path / "population"
+    code, stdout, _ = run(capsys, "train", "circle", "rili", "--seeds", "0", "2", "--interactions", "10", "--out",
+                          str(out), "--checkpoint-every", "5", "--no-progress", *TINY)
+    assert code == 0, stdout
+    assert json.loads((out / "population.json").read_text())["seeds"] == [0, 2]
+    for seed in (0, 2):
+        member = out / f"seed-{seed}"
+        assert json.loads((member / "run.json").read_text())["seed"] == seed
+        assert len((member / "progress.csv").read_text().splitlines()) == 11
+    code, _, _ = run(capsys, "train", "--resume", str(out), "--interactions", "12", "--no-progress")
+    assert code == 0
+    assert len((out / "seed-2" / "progress.csv").read_text().splitlines()) == 13
+    # A member is an ordinary run: every command that takes a run takes it.
+    code, stdout, _ = run(capsys, "evaluate", str(out / "seed-2"), "--interactions", "2", "--json")
+    assert code == 0 and json.loads(stdout)["partners"]["dynamics1"]["n"] == 2
+    gif = tmp_path / "member.gif"
+    assert run(capsys, "render", "circle", "--model", str(out / "seed-0"), "--interactions", "1",
+               "--out", str(gif))[0] == 0
+    code, stdout, _ = run(capsys, "adapt", str(out / "seed-0"), "--partner", "new", "--method", "resume",
+                          "--interactions", "3", "--out", str(tmp_path / "adapted"), "--no-progress")
+    assert code == 0, stdout
+    code, _, _ = run(capsys, "train", "--resume", str(out / "seed-0"), "--interactions", "13", "--no-progress")
+    assert code == 0
+    code, _, err = run(capsys, "train", "circle", "rili", "--seeds", "0", "2", "--out", str(out), "--no-progress")
+    assert code == 2 and "already holds a population" in err
 
 
 def test_corrupt_checkpoint_is_one_clear_line(tmp_path, capsys):

@@ -19,14 +19,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("env", nargs="?", help=f"one of {', '.join(ENVIRONMENTS)}")
     p.add_argument("algorithm", nargs="?", help=f"one of {', '.join(ALGORITHMS)}")
     p.add_argument("--interactions", type=int, help="total interactions to train for (default 1000)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, help="the training seed (default 0)")
+    p.add_argument("--seeds", type=int, nargs="+", metavar="SEED",
+                   help="train one agent per seed as a population, in one batched update: "
+                        "OUT/seed-K is the ordinary run directory of seed K")
     p.add_argument("--partners", nargs="+", metavar="NAME", help="the partner pool (default: the env's training partners)")
     p.add_argument("--switch-prob", type=float, help="probability of a partner switch after each interaction (0.01)")
     p.add_argument("--device", help="cpu or cuda (default cpu; the same as --set device=...)")
     p.add_argument("--recipe", help="training recipe: default (learns faster) or paper (the paper's exactly); "
                                     "the same as --set recipe=...")
-    p.add_argument("--out", help="run directory (default runs/ENV-ALGO-RECIPE-sSEED)")
-    p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its last checkpoint")
+    p.add_argument("--out", help="run directory (default runs/ENV-ALGO-RECIPE-sSEED, or -sFIRST-LAST with --seeds)")
+    p.add_argument("--resume", metavar="DIR", help="continue the run (or population) in DIR from its last checkpoint")
     p.add_argument("--checkpoint-every", type=int, metavar="M",
                    help="interactions between checkpoints (default 100; on --resume, the run's)")
     p.add_argument("--set", nargs="+", metavar="KEY=VALUE", help="agent parameters, e.g. --set batch_size=64 lr=1e-3")
@@ -75,32 +78,91 @@ def env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    import dataclasses
-
     from rili import runs
+    from rili.agents.population import POPULATION_FILE
 
+    if args.seed is not None and args.seeds is not None:
+        raise CLIError("give --seed or --seeds, not both")
+    if args.resume and (Path(args.resume) / POPULATION_FILE).exists():
+        return _resume_population(args)
+    if args.seeds is not None:
+        return _train_population(args)
     if args.resume:
         out = Path(args.resume)
         if not (out / runs.RUN_FILE).exists():
-            raise CLIError(f"{out} holds no {runs.RUN_FILE}: not a run directory made by `rili train --out`")
-        spec = runs.read_run(out)
-        changes: dict[str, Any] = {}
-        if args.interactions is not None:
-            changes["interactions"] = args.interactions
-        if args.checkpoint_every is not None:
-            changes["checkpoint_every"] = args.checkpoint_every
-        spec = dataclasses.replace(spec, **changes)
+            raise CLIError(f"{out} holds no {runs.RUN_FILE} or {POPULATION_FILE}: not a run directory made by "
+                           "`rili train --out`")
+        spec = _continued(runs.read_run(out), args)
     else:
-        if args.env is None or args.algorithm is None:
-            raise CLIError("train needs ENV and ALGO (or --resume DIR)")
-        spec = runs.RunSpec(env=args.env, algorithm=args.algorithm, seed=args.seed,
-                            interactions=args.interactions if args.interactions is not None else 1000,
-                            env_kwargs=env_kwargs(args), config=agent_config(args),
-                            checkpoint_every=args.checkpoint_every if args.checkpoint_every is not None else 100)
+        spec = _new_spec(args, 0 if args.seed is None else args.seed)
         spec.make_agent()  # validates everything before anything is written
         out = Path(args.out) if args.out else Path("runs") / spec.name
         if (out / "checkpoint.pt").exists():
             raise CLIError(f"{out} already holds a run: continue it with --resume {out}, or choose another --out")
     agent = runs.train(spec, out, progress=not args.no_progress, report=print)
     print(f"done: {agent.interactions_done} interactions; checkpoint {out / 'checkpoint.pt'}; log {out / 'progress.csv'}")
+    return 0
+
+
+def _new_spec(args: argparse.Namespace, seed: int) -> Any:
+    from rili import runs
+
+    if args.env is None or args.algorithm is None:
+        raise CLIError("train needs ENV and ALGO (or --resume DIR)")
+    return runs.RunSpec(env=args.env, algorithm=args.algorithm, seed=seed,
+                        interactions=args.interactions if args.interactions is not None else 1000,
+                        env_kwargs=env_kwargs(args), config=agent_config(args),
+                        checkpoint_every=args.checkpoint_every if args.checkpoint_every is not None else 100)
+
+
+def _continued(spec: Any, args: argparse.Namespace) -> Any:
+    """``spec`` with the --interactions and --checkpoint-every of a --resume."""
+    import dataclasses
+
+    changes: dict[str, Any] = {}
+    if args.interactions is not None:
+        changes["interactions"] = args.interactions
+    if args.checkpoint_every is not None:
+        changes["checkpoint_every"] = args.checkpoint_every
+    return dataclasses.replace(spec, **changes)
+
+
+def _train_population(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from rili import runs
+    from rili.agents.population import POPULATION_FILE, check_seeds
+
+    try:
+        seeds = check_seeds(args.seeds)
+    except ValueError as exc:
+        raise CLIError(f"--seeds: {exc}") from None
+    if args.resume:
+        raise CLIError(f"{args.resume} holds no {POPULATION_FILE}: not a population directory "
+                       "(resume a population without --seeds)")
+    spec = _new_spec(args, seeds[0])
+    spec.make_agent()  # validates everything before anything is written
+    out = Path(args.out) if args.out else Path("runs") / f"{spec.name}-{seeds[-1]}"
+    if (out / POPULATION_FILE).exists():
+        raise CLIError(f"{out} already holds a population: continue it with --resume {out}, or choose another --out")
+    specs = [dataclasses.replace(spec, seed=seed) for seed in seeds]
+    population = runs.train_population(specs, out, progress=not args.no_progress, report=print)
+    print(f"done: {population.interactions_done} interactions per member; members {out}/seed-K for K in "
+          f"{' '.join(map(str, population.seeds))}")
+    return 0
+
+
+def _resume_population(args: argparse.Namespace) -> int:
+    from rili import runs
+    from rili.agents.population import member_dir, read_population
+
+    out = Path(args.resume)
+    try:
+        seeds = read_population(out)["seeds"]
+        specs = [_continued(runs.read_run(member_dir(out, seed)), args) for seed in seeds]
+    except (ValueError, FileNotFoundError) as exc:
+        raise CLIError(f"cannot resume the population in {out}: {exc}") from None
+    population = runs.train_population(specs, out, progress=not args.no_progress, report=print)
+    print(f"done: {population.interactions_done} interactions per member; members {out}/seed-K for K in "
+          f"{' '.join(map(str, population.seeds))}")
     return 0
