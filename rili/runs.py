@@ -137,13 +137,15 @@ def train(spec: RunSpec, run_dir: str | os.PathLike, progress: bool = False,
 
 
 def train_population(specs: Sequence[RunSpec], directory: str | os.PathLike, progress: bool = False,
-                     report: Callable[[str], None] | None = None) -> Any:
+                     report: Callable[[str], None] | None = None,
+                     run_dirs: Sequence[str | os.PathLike] | None = None) -> Any:
     """Train ``specs`` — one training at different seeds — as one
     :class:`~rili.agents.population.Population` into ``directory``, continuing it if it is there;
     return the trained population.
 
-    The member with seed K is the ordinary run directory ``directory/seed-K`` (``run.json``,
-    ``checkpoint.pt``, ``progress.csv``, ``trained.json``), as :func:`train` would write it.
+    Each member's training is an ordinary run directory (``run.json``, ``checkpoint.pt``,
+    ``progress.csv``, ``trained.json``, as :func:`train` writes it): ``run_dirs`` (one per spec),
+    by default ``directory/seed-K``; ``directory/population.json`` records them.
     """
     from rili.agents.population import POPULATION_FILE, Population, check_seeds, member_dir
 
@@ -157,9 +159,12 @@ def train_population(specs: Sequence[RunSpec], directory: str | os.PathLike, pro
             raise ValueError(f"a population's trainings differ only in their seeds; seed {spec.seed} differs "
                              f"from seed {lead.seed} in more")
     directory = Path(directory)
-    for spec in specs:
-        if (member_dir(directory, spec.seed) / RUN_FILE).exists():
-            check_run_dir(spec, member_dir(directory, spec.seed))
+    dirs = [Path(d) for d in run_dirs] if run_dirs is not None else [member_dir(directory, s.seed) for s in specs]
+    if len(dirs) != len(specs):
+        raise ValueError(f"run_dirs: one per training ({len(specs)}), got {len(dirs)}")
+    for spec, folder in zip(specs, dirs):
+        if (folder / RUN_FILE).exists():
+            check_run_dir(spec, folder)
     if (directory / POPULATION_FILE).exists():
         population = Population.load(directory)
         if population.seeds != [s.seed for s in specs]:
@@ -168,17 +173,18 @@ def train_population(specs: Sequence[RunSpec], directory: str | os.PathLike, pro
     else:
         population = Population(lead.env, lead.algorithm, seeds=[s.seed for s in specs],
                                 env_kwargs=dict(lead.env_kwargs), **lead.config)
-    for spec in specs:
-        atomic_write_json(member_dir(directory, spec.seed) / RUN_FILE, spec.record())
+    for spec, folder in zip(specs, dirs):
+        atomic_write_json(folder / RUN_FILE, spec.record())
     remaining = max(0, lead.interactions - population.interactions_done)
     if report is not None:
         report(f"training {lead.algorithm} on {lead.env}, seeds {population.seeds}: interactions "
                f"{population.interactions_done} -> {lead.interactions}, into {directory}")
     started = time.perf_counter()
     if remaining > 0:
-        population.learn(remaining, progress=progress, log_dir=directory, checkpoint_every=lead.checkpoint_every)
-    for spec in specs:
-        atomic_write_json(member_dir(directory, spec.seed) / TRAINED_FILE, {
+        population.learn(remaining, progress=progress, log_dir=directory, checkpoint_every=lead.checkpoint_every,
+                         member_dirs=dirs)
+    for folder in dirs:
+        atomic_write_json(folder / TRAINED_FILE, {
             "interactions": population.interactions_done, "seconds_last_session": time.perf_counter() - started,
             "population": population.seeds})
     return population

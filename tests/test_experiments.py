@@ -372,3 +372,25 @@ def test_ray_with_two_local_workers_gives_the_in_process_results(tmp_path):
     remote = run_tasks([TrainTask(s, str(tmp_path / "ray")) for s in specs], jobs=2)
     assert [r["costs"] for r in remote] == [r["costs"] for r in local]
     assert all((tmp_path / "ray" / s.name / "checkpoint.pt").exists() for s in specs)
+
+
+def test_experiment_trainings_run_as_populations_with_the_costs_of_trainings_alone(tmp_path):
+    from rili.experiments.runs import PopulationTask, TrainSpec, TrainTask, run_trainings, training_tasks
+
+    smoke = BUDGETS["smoke"]
+    specs = [TrainSpec("circle", algorithm, seed, 10, {"switch_prob": 0.01}, dict(smoke.agent), 5, ("dynamics1",), 3)
+             for algorithm in ("sac", "rili") for seed in (0, 1, 2)]
+    tasks = training_tasks(specs, tmp_path / "pop", population_size=2)
+    assert [type(t) for t in tasks] == [PopulationTask, TrainTask, PopulationTask, TrainTask]
+    assert all(isinstance(t, TrainTask) for t in training_tasks(specs, tmp_path, population_size=1))
+    with pytest.raises(ValueError, match="--population-size must be at least 1"):
+        training_tasks(specs, tmp_path, population_size=0)
+    together, _ = run_trainings(specs, tmp_path / "pop")
+    alone, _ = run_trainings(specs, tmp_path / "alone", population_size=1)
+    for a, b in zip(together, alone):
+        assert a["name"] == b["name"] and a["run_dir"].endswith(a["name"])
+        np.testing.assert_allclose(a["costs"]["dynamics1"], b["costs"]["dynamics1"], rtol=1e-3)
+    assert (tmp_path / "pop" / "populations" / "circle-rili-default-s0-2" / "population.json").exists()
+    # A rerun finds everything done.
+    again, _ = run_trainings(specs, tmp_path / "pop")
+    assert all(r["skipped"] for r in again)

@@ -10,9 +10,9 @@ Adam is elementwise, so each slice follows exactly the Adam its member would run
 is therefore the agent trained alone with seed k (to float tolerance); acting and storing
 interactions stay each member's own.
 
-On disk a population is a directory with ``population.json`` and one folder per member,
-``seed-K/``, holding that member's ordinary checkpoint (``checkpoint.pt``), which every command
-that reads a run accepts.
+On disk a population is a directory with ``population.json`` and one run directory per member
+(by default ``seed-K/`` inside it; the manifest records where), holding that member's ordinary
+checkpoint (``checkpoint.pt``), which every command that reads a run accepts.
 
 Example::
 
@@ -63,8 +63,14 @@ def check_seeds(seeds: Iterable[int]) -> list[int]:
 
 
 def member_dir(directory: str | os.PathLike, seed: int) -> Path:
-    """The run directory of the member with ``seed`` in a population's ``directory``."""
+    """Where a population in ``directory`` keeps the member with ``seed`` unless told otherwise."""
     return Path(directory) / f"seed-{seed}"
+
+
+def member_dirs(directory: str | os.PathLike) -> dict[int, Path]:
+    """The run directory of each member (by seed) of the population saved in ``directory``."""
+    record = read_population(directory)
+    return {int(seed): Path(directory) / path for seed, path in zip(record["seeds"], record["members"])}
 
 
 class _Networks(nn.Module):
@@ -261,16 +267,17 @@ class Population:
         return stats
 
     def learn(self, interactions: int, progress: bool = True, log_dir: str | os.PathLike | None = None,
-              checkpoint_every: int | None = None,
-              callback: Callable[[Agent, dict], None] | None = None) -> "Population":
+              checkpoint_every: int | None = None, callback: Callable[[Agent, dict], None] | None = None,
+              member_dirs: Sequence[str | os.PathLike] | None = None) -> "Population":
         """Train every member for ``interactions`` more interactions, in lockstep.
 
         Each member plays its own interaction (:meth:`Agent.reset`, :meth:`Agent.next_latent`,
         :meth:`Agent.run_interaction`), then :meth:`observe` updates them all. With ``log_dir``,
-        member seed K logs to ``log_dir/seed-K`` (``progress.csv`` and TensorBoard, as
-        :meth:`Agent.learn`; its ``seconds`` are the population's wall time per interaction) and
-        the population is saved there (:meth:`save`) every ``checkpoint_every`` interactions and
-        at the end. ``callback(member, row)`` is called for each member after every interaction.
+        each member logs to its run directory (``member_dirs``, one per member; default
+        ``log_dir/seed-K``): ``progress.csv`` and TensorBoard, as :meth:`Agent.learn`, whose
+        ``seconds`` are the population's wall time per interaction; and the population is saved
+        (:meth:`save`) every ``checkpoint_every`` interactions and at the end.
+        ``callback(member, row)`` is called for each member after every interaction.
         """
         from rili.logs import RunLog  # lazy: TensorBoard's import is slow
 
@@ -278,8 +285,8 @@ class Population:
             raise ValueError(f"interactions must be >= 0, got {interactions}")
         if checkpoint_every is not None and checkpoint_every < 1:
             raise ValueError(f"checkpoint_every must be >= 1, got {checkpoint_every}")
-        logs = ([RunLog(member_dir(log_dir, m.seed), resume_at=m.interactions_done) for m in self.members]
-                if log_dir is not None else None)
+        dirs = self._member_dirs(log_dir, member_dirs) if log_dir is not None else None
+        logs = [RunLog(d, resume_at=m.interactions_done) for d, m in zip(dirs, self.members)] if dirs else None
         bar = None
         if progress:
             from tqdm.auto import tqdm
@@ -310,7 +317,7 @@ class Population:
                 if logs is not None and checkpoint_every and self.interactions_done % checkpoint_every == 0:
                     for log in logs:
                         log.flush()
-                    self.save(log_dir)
+                    self.save(log_dir, dirs)
                     saved_at = self.interactions_done
         finally:
             if bar is not None:
@@ -318,7 +325,7 @@ class Population:
             for log in logs or []:
                 log.close()
         if log_dir is not None and saved_at != self.interactions_done:
-            self.save(log_dir)
+            self.save(log_dir, dirs)
         return self
 
     def evaluate(self, partners: list[str] | None = None, interactions: int = 100, seed: int = 12345,
@@ -339,35 +346,43 @@ class Population:
                             for name, module in state["modules"].items()}
         return state
 
-    def save(self, directory: str | os.PathLike) -> Path:
-        """Write every member's checkpoint to ``directory/seed-K/checkpoint.pt`` and ``population.json``.
+    def _member_dirs(self, directory: str | os.PathLike, given: Sequence[str | os.PathLike] | None) -> list[Path]:
+        if given is None:
+            return [member_dir(directory, m.seed) for m in self.members]
+        if len(given) != len(self.members):
+            raise ValueError(f"member_dirs: one per member ({len(self.members)}), got {len(given)}")
+        return [Path(d) for d in given]
+
+    def save(self, directory: str | os.PathLike, member_dirs: Sequence[str | os.PathLike] | None = None) -> Path:
+        """Write every member's checkpoint into its run directory (``member_dirs``, one per member;
+        default ``directory/seed-K``) and ``directory/population.json``, which records them.
 
         Each member's previous checkpoint is kept as ``checkpoint.prev.pt`` until the new one is
         written, so a kill part way through leaves every member a checkpoint at a common point:
         :meth:`load` resumes all of them from there."""
         directory = Path(directory)
-        for k, m in enumerate(self.members):
-            path = member_dir(directory, m.seed) / CHECKPOINT
+        dirs = self._member_dirs(directory, member_dirs)
+        for k, (m, folder) in enumerate(zip(self.members, dirs)):
+            path = folder / CHECKPOINT
             if path.exists():
                 os.replace(path, path.with_name(PREVIOUS))
             atomic_torch_save(self.member_state_dict(k), path)
         lead = self.members[0]
         atomic_write_json(directory / POPULATION_FILE, {
             "format": POPULATION_FORMAT, "env": lead.env_name, "algorithm": lead.algorithm,
-            "seeds": self.seeds, "interactions": self.interactions_done})
+            "seeds": self.seeds, "members": [os.path.relpath(d, directory) for d in dirs],
+            "interactions": self.interactions_done})
         return directory
 
     @classmethod
     def load(cls, directory: str | os.PathLike, device: str | None = None, **env_kwargs: Any) -> "Population":
         """Rebuild a population saved by :meth:`save` (all members at the latest interaction count
         that every one of them has a checkpoint for)."""
-        directory = Path(directory)
-        seeds = read_population(directory)["seeds"]
         candidates = []  # per member: {interactions: checkpoint path}
-        for seed in seeds:
+        for folder in member_dirs(directory).values():
             found = {}
             for name in (CHECKPOINT, PREVIOUS):
-                path = member_dir(directory, seed) / name
+                path = folder / name
                 if path.exists():
                     found[read_checkpoint(path)["counters"]["interactions"]] = path
             candidates.append(found)
@@ -388,9 +403,9 @@ def read_population(directory: str | os.PathLike) -> dict[str, Any]:
         record = json.loads(path.read_text())
     except json.JSONDecodeError as exc:
         raise ValueError(f"{path} is not readable JSON: {exc}") from None
-    if record.get("format") != POPULATION_FORMAT:
+    if not isinstance(record, dict) or record.get("format") != POPULATION_FORMAT:
         raise ValueError(f"{path} is not a rili population (expected format {POPULATION_FORMAT})")
     return record
 
 
-__all__ = ["Population", "check_seeds", "member_dir", "read_population"]
+__all__ = ["Population", "check_seeds", "member_dir", "member_dirs", "read_population"]

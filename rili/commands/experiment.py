@@ -23,6 +23,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--runs", help="where trainings live, shared by the experiments (default OUT/../runs)")
     parser.add_argument("--recipe", nargs="+", metavar="NAME",
                         help="training recipe(s): default or paper (learning-curves: several; default: paper default)")
+    parser.add_argument("--population-size", type=int, metavar="S",
+                        help="train at most S seeds of one training together, as a population in one batched "
+                             "update (default: all the seeds; 1: each alone)")
     parser.add_argument("--env", nargs="+", metavar="ENV", help="learning-curves only: circle, driving, robot, tower")
 
 
@@ -32,6 +35,6 @@ def run(args: argparse.Namespace) -> int:
     command = "rili " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:] else ""
     paths = run_experiment(args.name, budget=args.budget, seeds=args.seeds, jobs=args.jobs,
                            ray_address=args.ray_address, out=args.out, runs=args.runs, command=command,
-                           recipe=args.recipe, envs=args.env)
+                           recipe=args.recipe, envs=args.env, population_size=args.population_size)
     print(f"{args.name}: wrote {paths['csv']}, {paths['stats']} and the figure beside them")
     return 0

@@ -154,15 +154,16 @@ def _train_population(args: argparse.Namespace) -> int:
 
 def _resume_population(args: argparse.Namespace) -> int:
     from rili import runs
-    from rili.agents.population import member_dir, read_population
+    from rili.agents.population import member_dirs
 
     out = Path(args.resume)
     try:
-        seeds = read_population(out)["seeds"]
-        specs = [_continued(runs.read_run(member_dir(out, seed)), args) for seed in seeds]
-    except (ValueError, FileNotFoundError) as exc:
+        dirs = member_dirs(out)
+        specs = [_continued(runs.read_run(folder), args) for folder in dirs.values()]
+    except (ValueError, FileNotFoundError, KeyError) as exc:
         raise CLIError(f"cannot resume the population in {out}: {exc}") from None
-    population = runs.train_population(specs, out, progress=not args.no_progress, report=print)
+    population = runs.train_population(specs, out, progress=not args.no_progress, report=print,
+                                       run_dirs=list(dirs.values()))
     print(f"done: {population.interactions_done} interactions per member; members {out}/seed-K for K in "
           f"{' '.join(map(str, population.seeds))}")
     return 0

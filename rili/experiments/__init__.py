@@ -30,13 +30,15 @@ EXPERIMENTS = ("changing-partners", "new-partner", "user-study", "learning-curve
 def run_experiment(name: str, budget: str = "quick", seeds: int | None = None, jobs: int = 1,
                    ray_address: str | None = None, out: str | os.PathLike | None = None,
                    runs: str | os.PathLike | None = None, command: str = "",
-                   recipe: Sequence[str] | str | None = None, envs: Sequence[str] | None = None) -> dict[str, Any]:
+                   recipe: Sequence[str] | str | None = None, envs: Sequence[str] | None = None,
+                   population_size: int | None = None) -> dict[str, Any]:
     """Run (or finish) experiment ``name`` at ``budget``; returns the paths written.
 
     ``out`` defaults to ``results/<budget>/<name>``, ``runs`` (the trainings, shared by the
     experiments) to ``<out>/../runs``. ``seeds`` defaults to the budget's. ``recipe``: the training
     recipe of every agent (default: :data:`~rili.agents.config.DEFAULT_RECIPE`); ``learning-curves``
-    takes several and ``envs`` (default: Circle).
+    takes several and ``envs`` (default: Circle). ``population_size``: the most seeds of one
+    training trained together as a population (default: all; 1: every training alone).
     """
     from rili.agents.config import DEFAULT_RECIPE, RECIPES
     from rili.experiments import changing_partners, learning_curves, new_partner, user_study
@@ -56,14 +58,16 @@ def run_experiment(name: str, budget: str = "quick", seeds: int | None = None, j
     n_seeds = b.seeds if seeds is None else int(seeds)
     if n_seeds < 1:
         raise ValueError(f"--seeds must be at least 1, got {n_seeds}")
+    if population_size is not None and population_size < 1:
+        raise ValueError(f"--population-size must be at least 1, got {population_size}")
     if name == "learning-curves":
-        ctx = make_context(name, budget, out, runs, jobs, ray_address)
+        ctx = make_context(name, budget, out, runs, jobs, ray_address, population_size)
         return learning_curves.run(b, n_seeds, ctx, command=command, envs=tuple(envs or ("circle",)),
                                    recipes=tuple(recipes or ("paper", DEFAULT_RECIPE)))
     if envs:
         raise ValueError("--env is for learning-curves; the paper's experiments fix their environments")
     b = dataclasses.replace(b, agent={**b.agent, "recipe": recipes[0] if recipes else DEFAULT_RECIPE})
-    ctx = make_context(name, budget, out, runs, jobs, ray_address)
+    ctx = make_context(name, budget, out, runs, jobs, ray_address, population_size)
     return modules[name].run(b, n_seeds, ctx, command=command)
 
 

@@ -38,7 +38,7 @@ import pandas as pd
 from rili.experiments import stats
 from rili.experiments.budgets import Budget, PlannerSettings
 from rili.experiments.common import Context, footer, pyplot, save_figure, write_csv
-from rili.experiments.runs import TrainSpec, TrainTask, run_tasks
+from rili.experiments.runs import TrainSpec, run_trainings
 from rili.io import atomic_write_text, reuse_or_compute
 
 NAME = "changing-partners"
@@ -86,10 +86,8 @@ def run(budget: Budget, seeds: int, ctx: Context, command: str = "") -> dict[str
     specs = train_specs(budget, seeds)
     # Longest first, so parallel workers finish together: Robot, then by interactions.
     specs.sort(key=lambda s: (s.env != "robot", -s.interactions))
-    trainings = [TrainTask(spec, str(ctx.runs)) for spec in specs]
     bounds = [UpperBoundTask(env, partner, budget.planner[env], str(ctx.out)) for env in ENVS for partner in DYNAMICS]
-    results = run_tasks([*trainings, *bounds], jobs=ctx.jobs, address=ctx.address)
-    trained, planned = results[:len(trainings)], results[len(trainings):]
+    trained, planned = run_trainings(specs, ctx.runs, ctx.jobs, ctx.address, ctx.population_size, extra=bounds)
     rows, bound_rows = [], []
     for result in trained:
         for dynamics, costs in result["costs"].items():

@@ -24,12 +24,15 @@ class Context:
         runs: where trainings live, shared between experiments (default ``out/../runs``),
             so experiment 2 and a rerun find the agents experiment 1 trained.
         jobs, address: parallelism (see :func:`rili.experiments.runs.run_tasks`).
+        population_size: the most seeds of one training trained together as a population
+            (None: all of them; see :func:`rili.experiments.runs.training_tasks`).
     """
 
     out: Path
     runs: Path
     jobs: int = 1
     address: str | None = None
+    population_size: int | None = None
     started: float = field(default_factory=time.perf_counter)
 
     def elapsed(self) -> float:
@@ -37,13 +40,14 @@ class Context:
 
 
 def make_context(experiment: str, budget: str, out: str | os.PathLike | None = None,
-                 runs: str | os.PathLike | None = None, jobs: int = 1, address: str | None = None) -> Context:
+                 runs: str | os.PathLike | None = None, jobs: int = 1, address: str | None = None,
+                 population_size: int | None = None) -> Context:
     """Resolve the folders: ``out`` defaults to ``results/<budget>/<experiment>``, ``runs`` to ``out/../runs``."""
     out_path = Path(out) if out is not None else Path("results") / budget / experiment
     runs_path = Path(runs) if runs is not None else out_path.parent / "runs"
     out_path.mkdir(parents=True, exist_ok=True)
     runs_path.mkdir(parents=True, exist_ok=True)
-    return Context(out_path, runs_path, int(jobs), address)
+    return Context(out_path, runs_path, int(jobs), address, population_size)
 
 
 def write_csv(frame: pd.DataFrame, path: str | os.PathLike) -> Path:

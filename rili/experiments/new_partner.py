@@ -26,7 +26,7 @@ from rili.experiments import stats
 from rili.experiments.budgets import Budget
 from rili.experiments.changing_partners import ENVS, train_specs
 from rili.experiments.common import Context, footer, pyplot, save_figure, write_csv
-from rili.experiments.runs import TrainTask, run_tasks
+from rili.experiments.runs import run_tasks, run_trainings
 from rili.io import atomic_write_text, reuse_or_compute
 from rili.plots import running_mean
 
@@ -79,7 +79,7 @@ class AdaptTask:
 def run(budget: Budget, seeds: int, ctx: Context, command: str = "") -> dict[str, Any]:
     """Make sure experiment 1's RILI agents exist (training any that are missing), adapt, report."""
     specs = train_specs(budget, seeds, methods=("rili",))
-    trained = run_tasks([TrainTask(spec, str(ctx.runs)) for spec in specs], jobs=ctx.jobs, address=ctx.address)
+    trained, _ = run_trainings(specs, ctx.runs, ctx.jobs, ctx.address, ctx.population_size)
     run_dirs = {(r["env"], r["seed"]): r["run_dir"] for r in trained}
     tasks = [AdaptTask(env, method, r, run_dirs[(env, r % seeds)], budget.adapt_interactions,
                        str(ctx.out / "adapt" / f"{env}-{method}-r{r}"), dict(budget.transfer))

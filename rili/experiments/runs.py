@@ -1,8 +1,11 @@
 """The experiments' trainings and evaluations as tasks, run in-process or in parallel through Ray.
 
-Every training lives in its own run directory (``RUNS/<env>-<algorithm>-s<seed>``, see
+Every training lives in its own run directory (``RUNS/<env>-<algorithm>-<recipe>-s<seed>``, see
 :mod:`rili.runs`: ``run.json``, ``checkpoint.pt``, ``progress.csv``); its evaluation is written
-atomically to ``evaluation.json``. Running the same task again continues a killed training from
+atomically to ``evaluation.json``. The seeds of one training train together as a population
+(:class:`~rili.agents.population.Population`, one batched update; its manifest in
+``RUNS/populations/``), in blocks of at most ``population_size`` (:func:`training_tasks`); each
+member's run directory is the one it would have alone. Running the same task again continues a killed training from
 its last checkpoint and skips whatever is finished, so a rerun of an experiment only does what
 is missing.
 
@@ -15,15 +18,16 @@ them directly; only results travel through Ray).
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, Protocol, Sequence
 
-from rili.io import atomic_write_json, read_if_matching
-from rili.runs import RunSpec, is_trained, train
+from rili.io import atomic_write_json, plain, read_if_matching
+from rili.runs import RunSpec, is_trained, train, train_population
 
 EVAL_FILE = "evaluation.json"
 
@@ -100,6 +104,73 @@ class TrainTask:
         return {"name": spec.name, "env": spec.env, "algorithm": spec.algorithm, "seed": spec.seed,
                 "run_dir": str(run_dir), "costs": costs, "seconds": time.perf_counter() - started,
                 "skipped": done_before and trained}
+
+
+@dataclass(frozen=True)
+class PopulationTask:
+    """Train (or continue) ``specs`` — one training at several seeds — as one population, then
+    evaluate each member. Member runs live in ``runs_dir/spec.name`` (as :class:`TrainTask`'s);
+    the population's manifest in ``runs_dir/populations/``. Returns :class:`TrainTask`'s result
+    for each member."""
+
+    specs: tuple[TrainSpec, ...]
+    runs_dir: str
+
+    @property
+    def directory(self) -> Path:
+        first, last = self.specs[0], self.specs[-1]
+        return Path(self.runs_dir) / "populations" / f"{first.name}-{last.seed}"
+
+    def describe(self) -> str:
+        return f"train+evaluate {self.directory.name} ({len(self.specs)} seeds, one population)"
+
+    def __call__(self) -> list[dict[str, Any]]:
+        started = time.perf_counter()
+        run_dirs = [Path(self.runs_dir) / spec.name for spec in self.specs]
+        done_before = [(d / EVAL_FILE).exists() for d in run_dirs]
+        trained = all(is_trained(spec, d) for spec, d in zip(self.specs, run_dirs))
+        population = None if trained else train_population(self.specs, self.directory, run_dirs=run_dirs)
+        results = []
+        for k, (spec, run_dir) in enumerate(zip(self.specs, run_dirs)):
+            costs = evaluate_run(spec, run_dir, population.members[k] if population is not None else None)
+            results.append({"name": spec.name, "env": spec.env, "algorithm": spec.algorithm, "seed": spec.seed,
+                            "run_dir": str(run_dir), "costs": costs, "seconds": time.perf_counter() - started,
+                            "skipped": done_before[k] and trained})
+        return results
+
+
+def training_tasks(specs: Sequence[TrainSpec], runs_dir: str | os.PathLike,
+                   population_size: int | None = None) -> list[TrainTask | PopulationTask]:
+    """Tasks that train and evaluate ``specs``: the seeds of each training (same environment,
+    algorithm, configuration, budget) as populations of at most ``population_size`` (None: all
+    of them in one; 1: each alone, a :class:`TrainTask`)."""
+    if population_size is not None and population_size < 1:
+        raise ValueError(f"--population-size must be at least 1, got {population_size}")
+    groups: dict[str, list[TrainSpec]] = {}
+    for spec in specs:  # keyed by everything but the seed
+        groups.setdefault(json.dumps(plain(asdict(replace(spec, seed=0))), sort_keys=True), []).append(spec)
+    tasks: list[TrainTask | PopulationTask] = []
+    for group in groups.values():
+        size = population_size or len(group)
+        for i in range(0, len(group), size):
+            block = group[i:i + size]
+            tasks.append(PopulationTask(tuple(block), str(runs_dir)) if len(block) > 1
+                         else TrainTask(block[0], str(runs_dir)))
+    return tasks
+
+
+def run_trainings(specs: Sequence[TrainSpec], runs_dir: str | os.PathLike, jobs: int = 1,
+                  address: str | None = None, population_size: int | None = None,
+                  extra: Sequence[Task] = ()) -> tuple[list[dict[str, Any]], list[Any]]:
+    """Train and evaluate ``specs`` (:func:`training_tasks`), with ``extra`` tasks in the same
+    :func:`run_tasks`; returns one :class:`TrainTask` result per spec, in order, and the extras' results."""
+    tasks = training_tasks(specs, runs_dir, population_size)
+    results = run_tasks([*tasks, *extra], jobs=jobs, address=address)
+    by_name = {}
+    for result in results[:len(tasks)]:
+        for one in result if isinstance(result, list) else [result]:
+            by_name[one["name"]] = one
+    return [by_name[spec.name] for spec in specs], results[len(tasks):]
 
 
 # ------------------------------------------------------------------ running tasks

@@ -39,7 +39,7 @@ from rili.envs.tower import BLOCK_NAMES, DEFAULT_CLOSENESS, DEFAULT_TARGET, FILL
 from rili.experiments import stats
 from rili.experiments.budgets import Budget
 from rili.experiments.common import Context, footer, pyplot, save_figure
-from rili.experiments.runs import TrainSpec, TrainTask, run_tasks
+from rili.experiments.runs import TrainSpec, run_tasks, run_trainings
 from rili.io import atomic_write_text, reuse_or_compute
 
 NAME = "user-study"
@@ -165,7 +165,7 @@ def train_specs(budget: Budget, seeds: int) -> list[TrainSpec]:
 def run(budget: Budget, seeds: int, ctx: Context, command: str = "", max_slip: float = MAX_SLIP) -> dict[str, Any]:
     """Train the robot, run every participant in both conditions, write CSV, figure, stats.md."""
     specs = train_specs(budget, seeds)
-    trained = run_tasks([TrainTask(spec, str(ctx.runs)) for spec in specs], jobs=ctx.jobs, address=ctx.address)
+    trained, _ = run_trainings(specs, ctx.runs, ctx.jobs, ctx.address, ctx.population_size)
     run_dirs = {(r["algorithm"], r["seed"]): r["run_dir"] for r in trained}
     people = participants(budget.study_per_group, max_slip)
     tasks = [SessionTask(condition, run_dirs[(BASE_ALGORITHM[condition], k % seeds)], person,
