@@ -17,7 +17,13 @@ It prints one table:
   steps, buffer, encoder inference, updates) on Circle, Driving, Robot and Tower, and its ratio
   to the time of its updates alone;
 - **memory**: peak RSS of a process holding an agent with a buffer of 30 000 interactions
-  (filled with synthetic ones), and the part of it the agent and buffer add.
+  (filled with synthetic ones), and the part of it the agent and buffer add;
+- **population** (``--population 1 2 4 8 16``): ms per member of one batched update of a
+  :class:`~rili.agents.Population` of S RILI agents at the same sizes, for each S and each of
+  ``--population-threads``, against the same floor per member and against one agent alone
+  (interleaved in each repeat); the wall time of S members' training interactions against one
+  agent's (``Population.learn`` against ``Agent.learn``, the same interactions, interleaved);
+  and the memory of a population of 8 with buffers of 30 000 interactions each.
 
 Timings on a shared 2-core machine are noisy: every figure is a median over repeats, and every
 ratio is taken between measurements interleaved in the same repeat, so a burst of load from
@@ -75,7 +81,7 @@ def _root(argv: list[str]) -> str:
 ROOT = _root(sys.argv[1:])
 sys.path.insert(0, ROOT)
 
-from rili.agents import Agent  # noqa: E402
+from rili.agents import Agent, Population  # noqa: E402
 
 MATMUL_OPS = {torch.ops.aten.mm.default, torch.ops.aten.addmm.default, torch.ops.aten.bmm.default,
               torch.ops.aten.baddbmm.default}
@@ -332,6 +338,88 @@ def memory_child(env: str) -> dict:
             "peak_rss_mb": _peak_rss_mb()}
 
 
+def make_population(size: int, env: str = "circle") -> Population:
+    """A population of ``size`` RILI agents (seeds 0..size-1) at the paper's sizes, first updates done."""
+    population = Population(env, "rili", seeds=range(size), device=DEVICE)
+    population.learn(population.config.warmup + 2, progress=False)
+    return population
+
+
+def bench_population(sizes: list[int], thread_counts: list[int], repeats: int, per_repeat: int) -> dict:
+    """Per-member time of one batched update for each population size and thread count, with the
+    floor (one member's FLOPs over the dense matmul's throughput) and one agent alone measured in
+    the same repeat."""
+    alone = make_agent("rili")
+    flops = update_flops(alone)
+    populations = {size: make_population(size) for size in sizes}
+    mm_flops = 2 * 500 * 256 * 256
+    out = {"gflop_per_member_update": flops / 1e9, "threads": {}}
+    before = torch.get_num_threads()
+    for threads in thread_counts:
+        torch.set_num_threads(threads)
+        for runner in [alone, *populations.values()]:
+            time_updates(runner, 3)
+        alone_s, floor_s, member_s = [], [], {size: [] for size in sizes}
+        for _ in range(repeats):
+            floor_s.append(flops / (mm_flops / dense_matmul_seconds()))
+            alone_s.append(time_updates(alone, per_repeat))
+            for size, population in populations.items():
+                member_s[size].append(time_updates(population, max(1, per_repeat // size)) / size)
+        out["threads"][threads] = {
+            "alone_ms": median(alone_s) * 1e3, "floor_ms": median(floor_s) * 1e3,
+            "alone_over_floor": median([a / f for a, f in zip(alone_s, floor_s)]),
+            "sizes": {size: {"ms_per_member": median(t) * 1e3,
+                             "over_floor": median([m / f for m, f in zip(t, floor_s)]),
+                             "over_alone": median([m / a for m, a in zip(t, alone_s)])}
+                      for size, t in member_s.items()}}
+    torch.set_num_threads(before)
+    return out
+
+
+def bench_population_training(size: int, interactions: int, repeats: int) -> dict:
+    """Wall time of ``interactions`` training interactions of a population of ``size`` against one
+    agent's (Circle, the same settings), interleaved: what S seeds cost against one."""
+    alone, population = make_agent("rili"), make_population(size)
+    alone_s, population_s = [], []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        alone.learn(interactions, progress=False)
+        alone_s.append(time.perf_counter() - start)
+        start = time.perf_counter()
+        population.learn(interactions, progress=False)
+        population_s.append(time.perf_counter() - start)
+    return {"size": size, "interactions": interactions, "alone_s": median(alone_s), "population_s": median(population_s),
+            "population_over_alone": median([p / a for p, a in zip(population_s, alone_s)]),
+            "member_interactions_per_s": size * interactions / median(population_s),
+            "alone_interactions_per_s": interactions / median(alone_s)}
+
+
+def population_memory_child(size: int) -> dict:
+    """In a fresh process: the RSS a population of ``size`` RILI agents on Circle adds, each
+    member's buffer filled with 30 000 synthetic interactions."""
+    warm = [torch.nn.Parameter(torch.zeros(4))]
+    torch.optim.Adam(warm, fused=True)
+    torch.mm(torch.randn(64, 64), torch.randn(64, 64)).sum()
+    before = _rss_mb()
+    population = Population("circle", "rili", seeds=range(size), buffer_size=MEMORY_INTERACTIONS)
+    rng = np.random.default_rng(0)
+    from rili.envs.core import InteractionRecord
+
+    for member in population.members:
+        h, o, a, s = member.horizon, member.obs_dim, member.act_dim, member.env.strategy_dim
+        for i in range(MEMORY_INTERACTIONS):
+            if i % 1000 == 0:
+                member.buffer.start_stream()
+            member.buffer.add(InteractionRecord(rng.normal(size=(h, o)), rng.normal(size=(h, o)),
+                                                rng.normal(size=(h, a)), rng.normal(size=h), rng.normal(size=s),
+                                                f"p{i % 4}", {}))
+        member.interactions_done = MEMORY_INTERACTIONS
+    for _ in range(3):
+        population._update()
+    return {"size": size, "interactions_per_member": MEMORY_INTERACTIONS, "population_mb": _rss_mb() - before,
+            "peak_rss_mb": _peak_rss_mb()}
+
+
 def bench_memory(threads: int) -> dict:
     out = {}
     for env in ("circle", "robot"):
@@ -349,6 +437,26 @@ def bench_memory(threads: int) -> dict:
 
 
 # ------------------------------------------------------------------ report
+def population_table(result: dict) -> str:
+    pop = result["population"]
+    lines = ["", f"population update (RILI, Circle, paper sizes; {pop['updates']['gflop_per_member_update']:.3f} GFLOP "
+                 "per member)  ms per member  per member / floor  per member / alone"]
+    for threads, r in pop["updates"]["threads"].items():
+        lines.append(f"  {threads} thread(s): alone {r['alone_ms']:.2f} ms = {r['alone_over_floor']:.2f}x its floor "
+                     f"of {r['floor_ms']:.2f} ms")
+        for size, m in r["sizes"].items():
+            lines.append(f"    S = {size:<4}{m['ms_per_member']:22.2f}{m['over_floor']:20.2f}{m['over_alone']:20.2f}")
+    t = pop["training"]
+    lines.append(f"  training: {t['interactions']} interactions of a population of {t['size']} take "
+                 f"{t['population_over_alone']:.2f}x one agent's ({t['population_s']:.1f} s against {t['alone_s']:.1f} s): "
+                 f"{t['member_interactions_per_s']:.2f} member interactions/s against {t['alone_interactions_per_s']:.2f}")
+    if pop.get("memory"):
+        m = pop["memory"]
+        lines.append(f"  memory: a population of {m['size']} with {m['interactions_per_member']} interactions per "
+                     f"member adds {m['population_mb']:.0f} MB (peak RSS {m['peak_rss_mb']:.0f} MB)")
+    return "\n".join(lines)
+
+
 def table(result: dict) -> str:
     lines = [f"rili update speed - torch {result['torch']} on {result.get('device', 'cpu')}, {result['threads']} thread(s) "
              f"(OpenMP wait {result.get('omp_wait_policy', '?')}), "
@@ -393,7 +501,13 @@ def main(argv=None) -> dict:
     parser.add_argument("--root", help="measure the rili of this checkout (default: this file's)")
     parser.add_argument("--baseline", metavar="GIT_REV",
                         help="also time the updates of rili/agents at this revision, interleaved (before/after)")
+    parser.add_argument("--population", type=int, nargs="+", metavar="S",
+                        help="also time populations of these sizes (e.g. 1 2 4 8 16)")
+    parser.add_argument("--population-threads", type=int, nargs="+", default=[1, 2], metavar="T",
+                        help="thread counts of the population table (default 1 2)")
+    parser.add_argument("--only-population", action="store_true", help="skip everything but the population table")
     parser.add_argument("--memory-child", help=argparse.SUPPRESS)
+    parser.add_argument("--population-memory-child", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     global DEVICE
     DEVICE = args.device
@@ -403,16 +517,32 @@ def main(argv=None) -> dict:
     if args.memory_child:
         print(json.dumps(memory_child(args.memory_child)))
         return {}
+    if args.population_memory_child:
+        print(json.dumps(population_memory_child(args.population_memory_child)))
+        return {}
     repeats, per_repeat, loop_repeats = (3, 5, 3) if args.quick else (21, 10, 15)
     result = {"torch": torch.__version__, "device": DEVICE, "threads": torch.get_num_threads(), "cpus": os.cpu_count(),
               "omp_wait_policy": WAIT_POLICY, "root": ROOT,
               "machine": platform.processor() or platform.machine(), "load_before": os.getloadavg()[0]}
-    result["updates"] = bench_updates(repeats, per_repeat, args.baseline)
-    result["baseline"] = args.baseline
-    result["loop"] = bench_loop(loop_repeats)
-    result["memory"] = {} if args.no_memory else bench_memory(args.threads)
+    if not args.only_population:
+        result["updates"] = bench_updates(repeats, per_repeat, args.baseline)
+        result["baseline"] = args.baseline
+        result["loop"] = bench_loop(loop_repeats)
+        result["memory"] = {} if args.no_memory else bench_memory(args.threads)
+    if args.population:
+        result["population"] = {
+            "updates": bench_population(args.population, args.population_threads, repeats, per_repeat),
+            "training": bench_population_training(4, 6 if args.quick else 30, repeats)}
+        if not args.no_memory:
+            proc = subprocess.run([sys.executable, __file__, "--population-memory-child", "8", "--threads", "1",
+                                   "--root", ROOT], capture_output=True, text=True, check=True)
+            result["population"]["memory"] = json.loads(proc.stdout.strip().splitlines()[-1])
     result["load_after"] = os.getloadavg()[0]
-    print(table(result))
+    print(table(result) if not args.only_population else
+          f"rili population speed - torch {result['torch']} on {DEVICE}, {result['cpus']} CPUs ({result['machine']}), "
+          f"load average {result['load_before']:.1f} -> {result['load_after']:.1f}")
+    if args.population:
+        print(population_table(result))
     if args.json:
         args.json.write_text(json.dumps(result, indent=2))
     return result

@@ -289,3 +289,23 @@ def test_the_speed_benchmark_runs_and_reports_every_part(tmp_path):
     assert result["updates"]["algorithms"]["rili"]["gflop_per_update"] > result["updates"]["algorithms"]["sac"]["gflop_per_update"]
     for env in ("circle", "driving", "robot", "tower"):
         assert result["loop"][env]["loop_over_updates"] >= 1.0
+
+
+@pytest.mark.slow
+def test_the_population_benchmark_runs_at_its_smallest(tmp_path):
+    """update_speed.py --population at its smallest: a table per thread count with ratios that make sense."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "update_speed.py"
+    out = tmp_path / "population.json"
+    subprocess.run([sys.executable, str(script), "--quick", "--only-population", "--population", "1", "2",
+                    "--population-threads", "1", "--no-memory", "--json", str(out)],
+                   check=True, capture_output=True, text=True, timeout=600)
+    result = json.loads(out.read_text())["population"]
+    sizes = result["updates"]["threads"]["1"]["sizes"]
+    assert set(sizes) == {"1", "2"}
+    assert all(row["over_floor"] > 1.0 and row["ms_per_member"] > 0 for row in sizes.values())
+    assert result["training"]["population_over_alone"] > 1.0  # four members cost more than one
