@@ -88,6 +88,8 @@ MATMUL_OPS = {torch.ops.aten.mm.default, torch.ops.aten.addmm.default, torch.ops
 LOOP_ENVS = {"circle": "rili.envs.circle", "driving": "rili.envs.driving", "robot": "rili.envs.robot",
              "tower": "rili.envs.tower"}
 MEMORY_INTERACTIONS = 30_000
+# The agent settings of the experiments' quick budget (rili.experiments.budgets), threads aside.
+QUICK_NETS = {"hidden": 64, "encoder_hidden": 64, "decoder_hidden": 64, "batch_size": 32, "updates_per_step": 0.5}
 DEVICE = "cpu"  # --device: where the agents and the dense matmul run
 
 
@@ -338,9 +340,9 @@ def memory_child(env: str) -> dict:
             "peak_rss_mb": _peak_rss_mb()}
 
 
-def make_population(size: int, env: str = "circle") -> Population:
+def make_population(size: int, env: str = "circle", **overrides) -> Population:
     """A population of ``size`` RILI agents (seeds 0..size-1) at the paper's sizes, first updates done."""
-    population = Population(env, "rili", seeds=range(size), device=DEVICE)
+    population = Population(env, "rili", seeds=range(size), device=DEVICE, **overrides)
     population.learn(population.config.warmup + 2, progress=False)
     return population
 
@@ -376,10 +378,10 @@ def bench_population(sizes: list[int], thread_counts: list[int], repeats: int, p
     return out
 
 
-def bench_population_training(size: int, interactions: int, repeats: int) -> dict:
+def bench_population_training(size: int, interactions: int, repeats: int, **overrides) -> dict:
     """Wall time of ``interactions`` training interactions of a population of ``size`` against one
     agent's (Circle, the same settings), interleaved: what S seeds cost against one."""
-    alone, population = make_agent("rili"), make_population(size)
+    alone, population = make_agent("rili", **overrides), make_population(size, **overrides)
     alone_s, population_s = [], []
     for _ in range(repeats):
         start = time.perf_counter()
@@ -388,7 +390,7 @@ def bench_population_training(size: int, interactions: int, repeats: int) -> dic
         start = time.perf_counter()
         population.learn(interactions, progress=False)
         population_s.append(time.perf_counter() - start)
-    return {"size": size, "interactions": interactions, "alone_s": median(alone_s), "population_s": median(population_s),
+    return {"size": size, "interactions": interactions, "overrides": overrides, "alone_s": median(alone_s), "population_s": median(population_s),
             "population_over_alone": median([p / a for p, a in zip(population_s, alone_s)]),
             "member_interactions_per_s": size * interactions / median(population_s),
             "alone_interactions_per_s": interactions / median(alone_s)}
@@ -446,10 +448,11 @@ def population_table(result: dict) -> str:
                      f"of {r['floor_ms']:.2f} ms")
         for size, m in r["sizes"].items():
             lines.append(f"    S = {size:<4}{m['ms_per_member']:22.2f}{m['over_floor']:20.2f}{m['over_alone']:20.2f}")
-    t = pop["training"]
-    lines.append(f"  training: {t['interactions']} interactions of a population of {t['size']} take "
-                 f"{t['population_over_alone']:.2f}x one agent's ({t['population_s']:.1f} s against {t['alone_s']:.1f} s): "
-                 f"{t['member_interactions_per_s']:.2f} member interactions/s against {t['alone_interactions_per_s']:.2f}")
+    for t in pop["training"]:
+        lines.append(f"  training ({'paper sizes' if not t['overrides'] else t['overrides']}): {t['interactions']} "
+                     f"interactions of a population of {t['size']} take {t['population_over_alone']:.2f}x one agent's "
+                     f"({t['population_s']:.1f} s against {t['alone_s']:.1f} s): "
+                     f"{t['member_interactions_per_s']:.2f} member interactions/s against {t['alone_interactions_per_s']:.2f}")
     if pop.get("memory"):
         m = pop["memory"]
         lines.append(f"  memory: a population of {m['size']} with {m['interactions_per_member']} interactions per "
@@ -532,7 +535,9 @@ def main(argv=None) -> dict:
     if args.population:
         result["population"] = {
             "updates": bench_population(args.population, args.population_threads, repeats, per_repeat),
-            "training": bench_population_training(4, 6 if args.quick else 30, repeats)}
+            "training": [bench_population_training(4, 6 if args.quick else 30, min(repeats, 3)),
+                         # the networks of the experiments' quick budget, at the seed count of experiment 1
+                         bench_population_training(10, 6 if args.quick else 30, min(repeats, 3), **QUICK_NETS)]}
         if not args.no_memory:
             proc = subprocess.run([sys.executable, __file__, "--population-memory-child", "8", "--threads", "1",
                                    "--root", ROOT], capture_output=True, text=True, check=True)

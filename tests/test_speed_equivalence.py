@@ -308,4 +308,4 @@ def test_the_population_benchmark_runs_at_its_smallest(tmp_path):
     sizes = result["updates"]["threads"]["1"]["sizes"]
     assert set(sizes) == {"1", "2"}
     assert all(row["over_floor"] > 1.0 and row["ms_per_member"] > 0 for row in sizes.values())
-    assert result["training"]["population_over_alone"] > 1.0  # four members cost more than one
+    assert all(t["population_over_alone"] > 1.0 for t in result["training"])  # S members cost more than one
