@@ -68,6 +68,8 @@ def test_render_random_actions(env, tmp_path, capsys):
     (["train", "circle", "sac", "--seeds", "1", "1"], "--seeds: seeds must differ, got [1] more than once"),
     (["train", "circle", "sac", "--seeds", "0", "-3"], "--seeds: seeds must be >= 0"),
     (["train", "circle", "sac", "--seed", "1", "--seeds", "2"], "give --seed or --seeds, not both"),
+    (["experiment", "changing-partners", "--budget", "smoke", "--population-size", "0"],
+     "--population-size must be at least 1"),
 ])
 def test_bad_input_is_one_clear_line(argv, message, capsys):
     code, _, err = run(capsys, *argv)
