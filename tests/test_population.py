@@ -110,7 +110,7 @@ def test_bad_seeds_are_clear_errors(seeds, match):
 
 
 def test_members_must_match(tmp_path):
-    with pytest.raises(ValueError, match="share environment, algorithm and configuration"):
+    with pytest.raises(ValueError, match="share environment, its arguments, algorithm and configuration"):
         Population.from_members([Agent("circle", "sac", seed=0, **TINY), Agent("circle", "oracle", seed=1, **TINY)])
     ahead = Agent("circle", "sac", seed=1, **TINY).learn(2, progress=False)
     with pytest.raises(ValueError, match="same point of training"):

@@ -114,8 +114,9 @@ class Population:
         check_seeds(m.seed for m in members)
         lead = members[0]
         for m in members[1:]:
-            if (m.env_name, m.algorithm, m.config) != (lead.env_name, lead.algorithm, lead.config):
-                raise ValueError("members must share environment, algorithm and configuration; "
+            if (m.env_name, m.env_kwargs, m.algorithm, m.config) != (lead.env_name, lead.env_kwargs, lead.algorithm,
+                                                                      lead.config):
+                raise ValueError("members must share environment, its arguments, algorithm and configuration; "
                                  f"seed {m.seed} differs from seed {lead.seed}")
             if (m.interactions_done, m.updates_done) != (lead.interactions_done, lead.updates_done):
                 raise ValueError(f"members must be at the same point of training: seed {m.seed} has "
