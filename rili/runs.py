@@ -170,6 +170,16 @@ def train_population(specs: Sequence[RunSpec], directory: str | os.PathLike, pro
         if population.seeds != [s.seed for s in specs]:
             raise ValueError(f"{directory} holds a population of seeds {population.seeds}, not "
                              f"{[s.seed for s in specs]}; use another directory")
+    elif any((folder / CHECKPOINT_FILE).exists() for folder in dirs):
+        # Members trained before (alone, or by a population whose manifest is elsewhere) continue,
+        # provided all of them reached the same point.
+        from rili.agents import Agent
+
+        try:
+            population = Population.from_members([Agent.load(folder / CHECKPOINT_FILE) for folder in dirs])
+        except FileNotFoundError as exc:
+            raise ValueError(f"some members of {directory} have a checkpoint and some do not ({exc}); "
+                             "cannot train them as one population") from None
     else:
         population = Population(lead.env, lead.algorithm, seeds=[s.seed for s in specs],
                                 env_kwargs=dict(lead.env_kwargs), **lead.config)

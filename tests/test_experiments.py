@@ -348,6 +348,14 @@ def test_learning_curves_end_to_end(smoke_dir):
                      envs=["circle"])
     assert set(pd.read_csv(partial["csv"])["seed"]) == {0}
 
+    # Two seeds train as one population: both members' curves, the population's manifest beside their runs.
+    two = run_experiment("learning-curves", budget="smoke", out=smoke_dir / "two", runs=smoke_dir / "runs2",
+                         envs=["circle"], recipe=["default"], seeds=2)
+    frame = pd.read_csv(two["csv"])
+    assert set(frame["seed"]) == {0, 1} and set(frame["interactions"]) == set(points)
+    assert (smoke_dir / "runs2" / "learning-curves" / "populations" / "circle-rili-default-s0-1" / "population.json").exists()
+    assert (smoke_dir / "runs2" / "learning-curves" / "circle-rili-default-s1" / "curve.json").exists()
+
 
 def test_experiments_refuse_unknown_recipes_and_misplaced_options(tmp_path):
     with pytest.raises(ValueError, match="unknown recipe 'fast'; accepted: paper, default"):

@@ -129,3 +129,20 @@ def test_the_population_update_on_cuda_matches_the_cpu():
     for a, b in zip(cpu.members, gpu.members):
         wa, wb = weights(a), weights(b)
         assert max(float((wa[k] - wb[k].cpu()).abs().max()) for k in wa) < 1e-3
+
+
+def test_members_trained_alone_continue_as_a_population_at_a_common_point(tmp_path):
+    from rili.runs import RunSpec, train, train_population
+
+    specs = [RunSpec("circle", "sac", seed, 6, {}, dict(TINY), 3) for seed in (0, 1)]
+    dirs = [tmp_path / f"alone-{s.seed}" for s in specs]
+    for spec, folder in zip(specs, dirs):
+        train(spec, folder)
+    longer = [RunSpec("circle", "sac", s.seed, 9, {}, dict(TINY), 3) for s in specs]
+    population = train_population(longer, tmp_path / "population", run_dirs=dirs)
+    assert population.interactions_done == 9
+    # One member with a checkpoint and one without cannot be one population.
+    fresh = [RunSpec("circle", "sac", seed, 6, {}, dict(TINY), 3) for seed in (2, 3)]
+    train(fresh[0], tmp_path / "alone-2")
+    with pytest.raises(ValueError, match="cannot train them as one population"):
+        train_population(fresh, tmp_path / "mixed", run_dirs=[tmp_path / "alone-2", tmp_path / "alone-3"])

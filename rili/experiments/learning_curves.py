@@ -16,8 +16,10 @@ Outputs in the experiment folder:
   interactions (the seeds' mean, their range shaded), the planner dashed;
 - ``stats.md`` — the table of the last mark, per method and recipe, with the seeds' values.
 
-Every training is checkpointed in its own run directory (``RUNS/learning-curves/<name>``); a mark once evaluated is stored in the
-run's ``curve.json``, so a rerun only does what is missing.
+Every training is checkpointed in its own run directory (``RUNS/learning-curves/<name>``); the seeds of one
+training train together as a population (``--population-size`` caps a block; the population's manifest in
+``RUNS/learning-curves/populations/``); a mark once evaluated is stored in the run's ``curve.json``, so a
+rerun only does what is missing.
 """
 
 from __future__ import annotations
@@ -34,9 +36,9 @@ from rili.agents.config import RECIPES
 from rili.agents.diagnostics import evaluation_r2
 from rili.experiments.budgets import Budget
 from rili.experiments.common import Context, footer, pyplot, save_figure, write_csv
-from rili.experiments.runs import TrainSpec, run_tasks
+from rili.experiments.runs import TrainSpec, run_tasks, seed_blocks
 from rili.io import atomic_write_json, atomic_write_text, read_if_matching
-from rili.runs import train
+from rili.runs import train, train_population
 
 NAME = "learning-curves"
 ENVS = ("circle", "driving", "robot", "tower")
@@ -69,32 +71,44 @@ def marks(total: int, count: int) -> list[int]:
 
 @dataclass(frozen=True)
 class CurveTask:
-    """Train ``spec`` up to each of ``points`` in turn and evaluate there; evaluations already in
-    the run's ``curve.json`` (with the same evaluation settings) are kept, not redone."""
+    """Train ``specs`` (one training at one or more seeds; several train as one population) up to
+    each of ``points`` in turn and evaluate every member there; evaluations already in a run's
+    ``curve.json`` (with the same evaluation settings) are kept, not redone."""
 
-    spec: TrainSpec
+    specs: tuple[TrainSpec, ...]
     runs_dir: str
     points: tuple[int, ...]
 
     def describe(self) -> str:
-        return f"learning curve {self.spec.name}"
+        names = self.specs[0].name + (f"-{self.specs[-1].seed}" if len(self.specs) > 1 else "")
+        return f"learning curve {names}"
 
-    def __call__(self) -> dict[str, Any]:
-        spec = self.spec
-        run_dir = Path(self.runs_dir) / NAME / spec.name  # apart from experiment 1's trainings of other lengths
-        path = run_dir / CURVE_FILE
-        settings = {"interactions": spec.eval_interactions, "seed": spec.eval_seed, "policy": "mean"}
-        stored = read_if_matching(path, {"settings": settings}) or {"settings": settings, "marks": {}}
+    def __call__(self) -> list[dict[str, Any]]:
+        lead = self.specs[0]
+        run_dirs = [Path(self.runs_dir) / NAME / spec.name for spec in self.specs]  # apart from experiment 1's
+        paths = [run_dir / CURVE_FILE for run_dir in run_dirs]
+        settings = {"interactions": lead.eval_interactions, "seed": lead.eval_seed, "policy": "mean"}
+        stored = [read_if_matching(path, {"settings": settings}) or {"settings": settings, "marks": {}}
+                  for path in paths]
         started = time.perf_counter()
         for point in self.points:
-            if str(point) in stored["marks"]:
+            if all(str(point) in s["marks"] for s in stored):
                 continue
-            agent = train(replace(spec, interactions=point), run_dir)
-            results = agent.evaluate(interactions=spec.eval_interactions, seed=spec.eval_seed)
-            stored["marks"][str(point)] = {"costs": {p: r["mean_cost"] for p, r in results.items()},
-                                           "latent_r2": evaluation_r2(results)}
-            atomic_write_json(path, stored)
-        return {"spec": spec, "marks": stored["marks"], "seconds": time.perf_counter() - started}
+            specs = [replace(spec, interactions=point) for spec in self.specs]
+            if len(specs) == 1:
+                agents = [train(specs[0], run_dirs[0])]
+            else:
+                directory = Path(self.runs_dir) / NAME / "populations" / f"{lead.name}-{specs[-1].seed}"
+                agents = train_population(specs, directory, run_dirs=run_dirs).members
+            for agent, mark, path in zip(agents, stored, paths):
+                if str(point) in mark["marks"]:
+                    continue
+                results = agent.evaluate(interactions=lead.eval_interactions, seed=lead.eval_seed)
+                mark["marks"][str(point)] = {"costs": {p: r["mean_cost"] for p, r in results.items()},
+                                             "latent_r2": evaluation_r2(results)}
+                atomic_write_json(path, mark)
+        return [{"spec": spec, "marks": mark["marks"], "seconds": time.perf_counter() - started}
+                for spec, mark in zip(self.specs, stored)]
 
 
 def training_seconds(run_dir: Path) -> dict[int, float]:
@@ -125,8 +139,9 @@ def run(budget: Budget, seeds: int, ctx: Context, command: str = "", envs: Seque
             raise ValueError(f"unknown environment {env!r} for learning curves; accepted: {', '.join(ENVS)}")
     from rili.experiments.changing_partners import UpperBoundTask
 
-    specs = train_specs(budget, seeds, envs, recipes)
-    curves = [CurveTask(s, str(ctx.runs), tuple(marks(s.interactions, budget.curve_marks))) for s in specs]
+    blocks = seed_blocks(train_specs(budget, seeds, envs, recipes), ctx.population_size)
+    curves = [CurveTask(block, str(ctx.runs), tuple(marks(block[0].interactions, budget.curve_marks)))
+              for block in blocks]
     bounds = [UpperBoundTask(env, partner, budget.planner[env], str(ctx.out))
               for env in envs if env in PLANNED_ENVS for partner in training_partners(env)]
     run_tasks([*curves, *bounds], jobs=ctx.jobs, address=ctx.address)

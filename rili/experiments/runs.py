@@ -139,24 +139,28 @@ class PopulationTask:
         return results
 
 
-def training_tasks(specs: Sequence[TrainSpec], runs_dir: str | os.PathLike,
-                   population_size: int | None = None) -> list[TrainTask | PopulationTask]:
-    """Tasks that train and evaluate ``specs``: the seeds of each training (same environment,
-    algorithm, configuration, budget) as populations of at most ``population_size`` (None: all
-    of them in one; 1: each alone, a :class:`TrainTask`)."""
+def seed_blocks(specs: Sequence[TrainSpec], population_size: int | None = None) -> list[tuple[TrainSpec, ...]]:
+    """``specs`` grouped by everything but the seed (one training at several seeds), each group cut
+    into blocks of at most ``population_size`` seeds (None: the whole group), in order."""
     if population_size is not None and population_size < 1:
         raise ValueError(f"--population-size must be at least 1, got {population_size}")
     groups: dict[str, list[TrainSpec]] = {}
     for spec in specs:  # keyed by everything but the seed
         groups.setdefault(json.dumps(plain(asdict(replace(spec, seed=0))), sort_keys=True), []).append(spec)
-    tasks: list[TrainTask | PopulationTask] = []
+    blocks = []
     for group in groups.values():
         size = population_size or len(group)
-        for i in range(0, len(group), size):
-            block = group[i:i + size]
-            tasks.append(PopulationTask(tuple(block), str(runs_dir)) if len(block) > 1
-                         else TrainTask(block[0], str(runs_dir)))
-    return tasks
+        blocks += [tuple(group[i:i + size]) for i in range(0, len(group), size)]
+    return blocks
+
+
+def training_tasks(specs: Sequence[TrainSpec], runs_dir: str | os.PathLike,
+                   population_size: int | None = None) -> list[TrainTask | PopulationTask]:
+    """Tasks that train and evaluate ``specs``: the seeds of each training (same environment,
+    algorithm, configuration, budget) as populations of at most ``population_size`` (None: all
+    of them in one; 1: each alone, a :class:`TrainTask`)."""
+    return [PopulationTask(block, str(runs_dir)) if len(block) > 1 else TrainTask(block[0], str(runs_dir))
+            for block in seed_blocks(specs, population_size)]
 
 
 def run_trainings(specs: Sequence[TrainSpec], runs_dir: str | os.PathLike, jobs: int = 1,
