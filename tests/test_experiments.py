@@ -382,6 +382,7 @@ def test_ray_with_two_local_workers_gives_the_in_process_results(tmp_path):
     assert all((tmp_path / "ray" / s.name / "checkpoint.pt").exists() for s in specs)
 
 
+@pytest.mark.slow
 def test_experiment_trainings_run_as_populations_with_the_costs_of_trainings_alone(tmp_path):
     from rili.experiments.runs import PopulationTask, TrainSpec, TrainTask, run_trainings, training_tasks
 
