@@ -5,7 +5,9 @@ seed, total interactions, environment arguments, the agent's whole configuration
 checkpoint interval), the agent's ``checkpoint.pt`` (written every ``checkpoint_every``
 interactions), ``progress.csv`` and TensorBoard events, and ``trained.json`` once the
 training reached its interactions. :func:`train` trains a spec into a directory, continuing
-the checkpoint there, so a killed training resumes where it stopped.
+the checkpoint there, so a killed training resumes where it stopped; :func:`train_population`
+trains the same spec at several seeds as one population, each member into a run directory of
+this kind.
 """
 
 from __future__ import annotations
