@@ -88,6 +88,8 @@ MATMUL_OPS = {torch.ops.aten.mm.default, torch.ops.aten.addmm.default, torch.ops
 LOOP_ENVS = {"circle": "rili.envs.circle", "driving": "rili.envs.driving", "robot": "rili.envs.robot",
              "tower": "rili.envs.tower"}
 MEMORY_INTERACTIONS = 30_000
+# The paper's encoder and decoder widths (the default recipe's are wider), so that "the paper's sizes" stay them.
+PAPER_SIZES = {"encoder_hidden": 128, "decoder_hidden": 64}
 # The agent settings of the experiments' quick budget (rili.experiments.budgets), threads aside.
 QUICK_NETS = {"hidden": 64, "encoder_hidden": 64, "decoder_hidden": 64, "batch_size": 32, "updates_per_step": 0.5}
 DEVICE = "cpu"  # --device: where the agents and the dense matmul run
@@ -126,8 +128,8 @@ def median(values):
 
 
 def make_agent(algorithm: str, env: str = "circle", cls=None, **overrides) -> Agent:
-    """An agent at the paper's defaults whose buffer can be sampled, its first updates done."""
-    agent = (cls or Agent)(env, algorithm, seed=0, device=DEVICE, **overrides)
+    """An agent at the paper's sizes whose buffer can be sampled, its first updates done."""
+    agent = (cls or Agent)(env, algorithm, seed=0, device=DEVICE, **{**PAPER_SIZES, **overrides})
     agent.learn(agent.config.warmup + 2, progress=False)
     return agent
 
@@ -321,7 +323,7 @@ def memory_child(env: str) -> dict:
     torch.optim.Adam(warm, fused=True)
     torch.mm(torch.randn(64, 64), torch.randn(64, 64)).sum()
     before = _rss_mb()
-    agent = Agent(env, "rili", seed=0, buffer_size=MEMORY_INTERACTIONS)
+    agent = Agent(env, "rili", seed=0, buffer_size=MEMORY_INTERACTIONS, **PAPER_SIZES)
     rng = np.random.default_rng(0)
     h, o, a, s = agent.horizon, agent.obs_dim, agent.act_dim, agent.env.strategy_dim
     buf = agent.buffer
@@ -342,7 +344,7 @@ def memory_child(env: str) -> dict:
 
 def make_population(size: int, env: str = "circle", **overrides) -> Population:
     """A population of ``size`` RILI agents (seeds 0..size-1) at the paper's sizes, first updates done."""
-    population = Population(env, "rili", seeds=range(size), device=DEVICE, **overrides)
+    population = Population(env, "rili", seeds=range(size), device=DEVICE, **{**PAPER_SIZES, **overrides})
     population.learn(population.config.warmup + 2, progress=False)
     return population
 
@@ -403,7 +405,7 @@ def population_memory_child(size: int) -> dict:
     torch.optim.Adam(warm, fused=True)
     torch.mm(torch.randn(64, 64), torch.randn(64, 64)).sum()
     before = _rss_mb()
-    population = Population("circle", "rili", seeds=range(size), buffer_size=MEMORY_INTERACTIONS)
+    population = Population("circle", "rili", seeds=range(size), buffer_size=MEMORY_INTERACTIONS, **PAPER_SIZES)
     rng = np.random.default_rng(0)
     from rili.envs.core import InteractionRecord
 

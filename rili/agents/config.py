@@ -157,6 +157,8 @@ RECIPES: dict[str, dict[str, Any]] = {
         "reward_feedback": True,  # the policy corrects an imprecise latent within the interaction
         "gamma": 0.95,  # a horizon of about two interactions: influence on the next one still pays
         "min_updates_per_interaction": 10,  # Tower (H = 1) learns from 10 updates per interaction, not 1
+        "encoder_hidden": 256,  # with decoder_hidden: a latent that knows the partner more precisely
+        "decoder_hidden": 256,
     },
 }
 DEFAULT_RECIPE = "default"
