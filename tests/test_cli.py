@@ -68,6 +68,7 @@ def test_render_random_actions(env, tmp_path, capsys):
     (["train", "circle", "sac", "--seeds", "1", "1"], "--seeds: seeds must differ, got [1] more than once"),
     (["train", "circle", "sac", "--seeds", "0", "-3"], "--seeds: seeds must be >= 0"),
     (["train", "circle", "sac", "--seed", "1", "--seeds", "2"], "give --seed or --seeds, not both"),
+    (["train", "--resume", "/nonexistent/run", "--seeds", "2"], "--resume continues the run's own seeds"),
     (["experiment", "changing-partners", "--budget", "smoke", "--population-size", "0"],
      "--population-size must be at least 1"),
 ])

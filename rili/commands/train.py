@@ -83,6 +83,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.seed is not None and args.seeds is not None:
         raise CLIError("give --seed or --seeds, not both")
+    if args.resume and args.seeds is not None:
+        raise CLIError("--resume continues the run's own seeds: drop --seeds")
     if args.resume and (Path(args.resume) / POPULATION_FILE).exists():
         return _resume_population(args)
     if args.seeds is not None:
@@ -137,19 +139,13 @@ def _train_population(args: argparse.Namespace) -> int:
         seeds = check_seeds(args.seeds)
     except ValueError as exc:
         raise CLIError(f"--seeds: {exc}") from None
-    if args.resume:
-        raise CLIError(f"{args.resume} holds no {POPULATION_FILE}: not a population directory "
-                       "(resume a population without --seeds)")
     spec = _new_spec(args, seeds[0])
     spec.make_agent()  # validates everything before anything is written
     out = Path(args.out) if args.out else Path("runs") / f"{spec.name}-{seeds[-1]}"
     if (out / POPULATION_FILE).exists():
         raise CLIError(f"{out} already holds a population: continue it with --resume {out}, or choose another --out")
     specs = [dataclasses.replace(spec, seed=seed) for seed in seeds]
-    population = runs.train_population(specs, out, progress=not args.no_progress, report=print)
-    print(f"done: {population.interactions_done} interactions per member; members {out}/seed-K for K in "
-          f"{' '.join(map(str, population.seeds))}")
-    return 0
+    return _done(runs.train_population(specs, out, progress=not args.no_progress, report=print), out)
 
 
 def _resume_population(args: argparse.Namespace) -> int:
@@ -162,8 +158,11 @@ def _resume_population(args: argparse.Namespace) -> int:
         specs = [_continued(runs.read_run(folder), args) for folder in dirs.values()]
     except (ValueError, FileNotFoundError, KeyError) as exc:
         raise CLIError(f"cannot resume the population in {out}: {exc}") from None
-    population = runs.train_population(specs, out, progress=not args.no_progress, report=print,
-                                       run_dirs=list(dirs.values()))
-    print(f"done: {population.interactions_done} interactions per member; members {out}/seed-K for K in "
-          f"{' '.join(map(str, population.seeds))}")
+    return _done(runs.train_population(specs, out, progress=not args.no_progress, report=print,
+                                       run_dirs=list(dirs.values())), out)
+
+
+def _done(population: Any, out: Path) -> int:
+    print(f"done: {population.interactions_done} interactions per member; population {out} "
+          f"(seeds {' '.join(map(str, population.seeds))}), each member an ordinary run directory")
     return 0
