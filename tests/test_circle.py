@@ -82,7 +82,6 @@ def test_circle_n_draws_a_fresh_step_per_partner():
         assert kind in ("dynamics1", "dynamics2", "dynamics3")
         assert math.pi / 10 <= float(step) <= math.pi / 4 + 1e-3
         names.add(info["partner"])
-        before = env.strategy
         run_interaction(env, INSIDE)
         _, info = env.reset()
     assert len(names) >= 8  # an unbounded family, not three partners
