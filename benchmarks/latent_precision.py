@@ -1,12 +1,13 @@
 """How precisely can the encoder learn the partner's strategy from a fixed buffer, with no policy?
 
     python benchmarks/latent_precision.py --updates 6000 --set per_step_decoder=true
+    python benchmarks/latent_precision.py --env tower --recipe default
 
-fills one buffer with 3 000 Circle interactions of random actions (seed 0) and another (seed 1),
+fills one buffer with 3 000 interactions (Circle unless ``--env``) of random actions (seed 0) and another (seed 1),
 trains only RILI's encoder and decoder on the first (50 windows per update), and prints every 2 000
 updates the decoder's loss and the held-out linear probe's R^2 (z -> the partner's true position, on
-1 000 windows of the second buffer); at the end the k-NN and MLP probes' R^2 and the decoder's held-out
-reward error. docs/recipes.md ("The latent, measured offline") reports the figures of an earlier form of it
+1 000 windows of the second buffer; on Tower, the builder's fill order); at the end the k-NN and MLP probes' R^2 and the decoder's held-out
+reward error (and a constant prediction's, the mean reward, for scale). docs/recipes.md ("The latent, measured offline") reports the figures of an earlier form of it
 (the same buffers, updates and probes).
 """
 
@@ -24,8 +25,8 @@ from rili.agents.diagnostics import probe_r2
 from rili.commands.train import overrides
 
 
-def filled(seed: int, settings: dict) -> Agent:
-    agent = Agent("circle", "rili", seed=seed, recipe="paper", warmup=10**9, buffer_size=5000, threads=1, **settings)
+def filled(env: str, recipe: str, seed: int, settings: dict) -> Agent:
+    agent = Agent(env, "rili", seed=seed, recipe=recipe, warmup=10**9, buffer_size=5000, threads=1, **settings)
     agent.learn(3000, progress=False)  # warmup throughout: random actions, no update
     return agent
 
@@ -36,12 +37,15 @@ def main() -> None:
     from sklearn.neural_network import MLPRegressor
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--env", default="circle")
+    parser.add_argument("--recipe", default="paper", help="the recipe the --set changes go on top of")
     parser.add_argument("--updates", type=int, default=6000)
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
     args = parser.parse_args()
     torch.set_num_threads(1)
     started = time.perf_counter()
-    agent, held = filled(0, overrides(args.set)), filled(1, overrides(args.set)).buffer
+    settings = overrides(args.set)
+    agent, held = filled(args.env, args.recipe, 0, settings), filled(args.env, args.recipe, 1, settings).buffer
     w_held = held.sample(1000, agent.config.history, np.random.default_rng(5))
     for update in range(1, args.updates + 1):
         _, _, loss = agent.latent_update(agent.buffer.sample(agent.config.batch_size, agent.config.history, agent.rng))
@@ -57,10 +61,12 @@ def main() -> None:
     s = w_held.strategy.numpy()
     knn = KNeighborsRegressor(5).fit(z[:500], s[:500])
     mlp = MLPRegressor(hidden_layer_sizes=(128, 128), max_iter=2000, random_state=0).fit(z[:500], s[:500])
-    rmse = float(((predicted - w_held.rewards * agent.config.reward_scale) ** 2).mean().sqrt())
+    rewards = w_held.rewards * agent.config.reward_scale
+    rmse = float(((predicted - rewards) ** 2).mean().sqrt())
+    constant = float(((rewards - rewards.mean()) ** 2).mean().sqrt())  # predicting the mean reward
     print(json.dumps({"knn_r2": round(r2_score(s[500:], knn.predict(z[500:])), 4),
                       "mlp_r2": round(r2_score(s[500:], mlp.predict(z[500:])), 4),
-                      "heldout_reward_rmse": round(rmse, 4)}))
+                      "heldout_reward_rmse": round(rmse, 4), "heldout_constant_rmse": round(constant, 4)}))
 
 
 if __name__ == "__main__":

@@ -34,9 +34,12 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--recipe", default="paper", help="the recipe the --set changes go on top of")
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--env-set", nargs="*", default=[], metavar="KEY=VALUE",
+                        help="environment arguments, e.g. observe_tower=true")
     parser.add_argument("--save", help="write the agent's checkpoint here at every mark")
     args = parser.parse_args()
-    agent = Agent(args.env, args.algorithm, seed=args.seed, recipe=args.recipe, threads=1, **overrides(args.set))
+    agent = Agent(args.env, args.algorithm, seed=args.seed, recipe=args.recipe, threads=1,
+                  env_kwargs=overrides(args.env_set), **overrides(args.set))
     costs, alphas = [], []
 
     def record(_agent: Agent, row: dict) -> None:
@@ -51,6 +54,7 @@ def main() -> None:
         results = agent.evaluate(interactions=190)
         evaluation = {name: round(r["mean_cost"], 1) for name, r in results.items()}
         print(json.dumps({"env": args.env, "algorithm": args.algorithm, "recipe": args.recipe, "set": args.set,
+                          "env_set": args.env_set,
                           "seed": args.seed, "interactions": mark,
                           "evaluation": evaluation, "mean": round(float(np.mean(list(evaluation.values()))), 1),
                           "training_last250": round(float(np.mean(costs[-250:])), 1),
