@@ -18,7 +18,7 @@ import torch
 PREFIX = "pretrained:"
 MODELS_DIR = Path(__file__).resolve().parent / "models"
 # name -> folder under rili/models (the Tower models are the app's, one folder per algorithm).
-MODELS = {"circle": "circle", "tower": "tower/rili"}
+MODELS = {"circle": "circle", "driving": "driving", "robot": "robot", "tower": "tower/rili"}
 # The SAC optimisers' moment estimates are dropped from a shipped model (an agent that trains on
 # starts them afresh); the encoder/decoder optimiser, which RILI-Transfer continues, keeps its own.
 OPTIMISERS_DROPPED = ("actor_opt", "critic_opt", "alpha_opt")

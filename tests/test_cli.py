@@ -179,9 +179,18 @@ def test_pretrained_models_load_everywhere_a_run_does(tmp_path, capsys, monkeypa
     assert code == 2 and "no pretrained model 'chess'; available: circle" in err
 
 
-def test_the_shipped_circle_model_has_learned(capsys):
-    """pretrained:circle on a fresh install: RILI after 3 000 interactions of the default recipe."""
-    code, stdout, _ = run(capsys, "evaluate", "pretrained:circle", "--interactions", "30", "--json")
+# What an agent that never moves costs per interaction (mean over the training partners; Circle: docs/results.md;
+# Driving and Robot: 30 interactions of zero actions per partner, seed 1).
+STAND_STILL_COST = {"circle": 1064, "driving": 78, "robot": 305}
+
+
+@pytest.mark.parametrize("name", ["circle", "driving", "robot"])
+def test_the_shipped_models_have_learned(capsys, name):
+    """pretrained:NAME on a fresh install: RILI after 3 000 interactions (rili/models/README.md: which recipe),
+    well below the cost of never moving."""
+    code, stdout, _ = run(capsys, "evaluate", f"pretrained:{name}", "--interactions", "30", "--json")
     report = json.loads(stdout)
-    assert code == 0 and report["recipe"] == "default" and report["interactions_trained"] == 3000
-    assert report["average_cost"] < 0.6 * 1064  # an agent that never moves costs about 1 064
+    assert code == 0 and report["algorithm"] == "rili" and report["interactions_trained"] == 3000
+    assert report["average_cost"] < 0.6 * STAND_STILL_COST[name]
+
+
