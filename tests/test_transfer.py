@@ -98,6 +98,37 @@ def test_transfer_executes_the_banks_best_trajectory(tiny_agent):
         np.testing.assert_allclose(record["actions"], transfer.bank.actions[best].numpy(), atol=1e-6)
 
 
+@pytest.mark.parametrize("refresh", [True, False])
+def test_an_executed_bank_trajectory_keeps_the_states_the_new_partner_produced(refresh):
+    """On Driving the state shows the partner car, so the same actions meet the new partner differently."""
+    agent = Agent("driving", "rili", seed=0, **TINY)
+    agent.learn(20, progress=False)
+    transfer = Transfer(agent, agent.make_env(partner="new"), bank_size=6, epsilon=0.0, seed=1, refresh_bank=refresh)
+    built = copy.deepcopy(transfer.bank)
+    record = transfer.interact()
+    row, slot = record["choice"], (transfer.buffer.total - 1) % transfer.buffer.capacity
+    observed = Agent.decoder_input(transfer.buffer.next_obs[slot : slot + 1], transfer.buffer.actions[slot : slot + 1])[0]
+    others = [j for j in range(len(built)) if j != row]
+    assert torch.equal(transfer.bank.inputs[others], built.inputs[others])
+    assert torch.equal(transfer.bank.actions, built.actions)
+    if refresh:
+        assert not torch.equal(built.inputs[row], observed)  # the original partner merged elsewhere
+        assert torch.equal(transfer.bank.inputs[row], observed)
+        assert torch.equal(transfer.bank.next_obs[row], transfer.buffer.next_obs[slot])
+    else:
+        assert torch.equal(transfer.bank.inputs, built.inputs)
+
+
+def test_on_circle_refreshing_the_bank_changes_nothing(tiny_agent):
+    """Circle's state is the ego agent's position alone: the same actions give the same states."""
+    runs = []
+    for refresh in (True, False):
+        agent = copy.deepcopy(tiny_agent)
+        transfer = Transfer(agent, agent.make_env(partner="new"), bank_size=5, seed=2, refresh_bank=refresh)
+        runs.append([transfer.interact()["reward"] for _ in range(5)])
+    assert runs[0] == runs[1]
+
+
 def test_replay_mixes_the_original_partners_into_each_batch(tiny_agent, monkeypatch):
     agent = copy.deepcopy(tiny_agent)
     transfer = Transfer(agent, agent.make_env(partner="new"), bank_size=5, replay=0.5, latent_updates=2)

@@ -1,7 +1,7 @@
 """RILI-Transfer's bank: ``d`` diverse trajectories picked by k-means from a replay buffer.
 
 The bank is what RILI-Transfer executes with a new partner (a trajectory's actions, open
-loop) and what its decoder ranks under the predicted z (:func:`bank_scores`).
+loop) and what its decoder ranks under the predicted z (:meth:`rili.agents.transfer.Transfer.scores`).
 """
 
 from __future__ import annotations
@@ -37,12 +37,6 @@ class TrajectoryBank:
     @classmethod
     def from_state_dict(cls, state: dict[str, Any]) -> "TrajectoryBank":
         return cls(**state)
-
-
-@torch.no_grad()
-def bank_scores(decoder: torch.nn.Module, inputs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-    """The decoder's predicted total reward of every bank trajectory (``inputs``, (d, F)) under z: (d,)."""
-    return decoder(inputs, z.to(inputs.device).expand(len(inputs), -1)).sum(-1)
 
 
 def build_bank(buffer: InteractionBuffer, size: int, seed: int = 0) -> TrajectoryBank:

@@ -4,6 +4,10 @@ k-means picks ``d`` diverse trajectories from the buffer of experience with the 
 partners (the *bank*, :mod:`rili.agents.bank`). Before each interaction the encoder predicts z
 from the last k interactions with the new partner, the decoder predicts every bank
 trajectory's total reward under z, and the best one is executed (its actions, open loop).
+Once executed, a trajectory's states in the bank are the ones the new partner produced
+(``refresh_bank``; the paper keeps those of the original partners, which on Driving show where
+an original partner merged, so the decoder went on predicting a pass for a trajectory that
+crashed every time).
 After each interaction the encoder and decoder take Equation 1 steps on the new partner's
 interactions (optionally with some of the original partners' replayed, ``replay``, see below).
 :func:`rili.agents.adapt.adapt` runs it beside RILI-Scratch and RILI-Resume.
@@ -37,7 +41,7 @@ import numpy as np
 import torch
 
 from rili.agents.agent import Agent
-from rili.agents.bank import TrajectoryBank, bank_scores, build_bank
+from rili.agents.bank import TrajectoryBank, build_bank
 from rili.agents.buffer import InteractionBuffer, Windows
 from rili.envs.core import InteractionRecord, PartnerEnv
 
@@ -58,6 +62,12 @@ class TransferConfig:
             (0: the paper's procedure, the new partner's interactions alone; 0.5 is more robust
             at small training budgets, see the module docstring).
         buffer_size: interactions of the new partner kept (``None``: the agent's ``buffer_size``).
+        refresh_bank: after a bank trajectory is executed, its states in the bank become the ones just
+            observed (False: the paper's procedure, the states it had with the original partners). Where
+            the state shows the partner (Driving: the partner car's lane), the stored states tell the
+            decoder how an *original* partner responded, and it scores the trajectory by that outcome
+            however often it fails with the new one. Where the state is the ego agent's alone (Circle,
+            Robot, Tower) it changes nothing: the same actions give the same states.
     """
 
     bank_size: int = 40
@@ -66,6 +76,7 @@ class TransferConfig:
     latent_updates: int | None = None
     replay: float = 0.0
     buffer_size: int | None = None
+    refresh_bank: bool = True
 
     def __post_init__(self) -> None:
         if self.bank_size < 1:
@@ -143,9 +154,11 @@ class Transfer:
         """Exploration probability at interaction ``i`` (0-based)."""
         return decaying_epsilon(self.config.epsilon, self.config.explore_interactions, i)
 
+    @torch.no_grad()
     def scores(self, z: torch.Tensor) -> torch.Tensor:
         """The decoder's predicted total reward of every bank trajectory under z: (d,)."""
-        return bank_scores(self.agent.decoder, self.bank.inputs.to(self.agent.device), z)
+        inputs = self.bank.inputs.to(self.agent.device)
+        return self.agent.decoder(inputs, z.to(inputs.device).expand(len(inputs), -1)).sum(-1)
 
     def latent(self, info: dict) -> torch.Tensor:
         """z for the next interaction, from the new partner's last k interactions."""
@@ -167,6 +180,15 @@ class Transfer:
         """Store a finished interaction with the new partner, then take the Equation 1 steps; their mean loss."""
         self.buffer.add(record)
         self.interactions_done += 1
+        if self.config.refresh_bank:
+            actions = torch.as_tensor(np.asarray(record.actions), dtype=self.bank.actions.dtype)
+            executed = (self.bank.actions == actions).flatten(1).all(dim=1)  # the executed rows' actions, open loop
+            if executed.any():
+                next_obs = torch.as_tensor(np.asarray(record.next_obs), dtype=self.bank.next_obs.dtype)
+                stored_next, inputs = self.bank.next_obs.clone(), self.bank.inputs.clone()  # a bank may be shared
+                stored_next[executed] = next_obs
+                inputs[executed] = Agent.decoder_input(next_obs.unsqueeze(0), actions.unsqueeze(0))[0]
+                self.bank = dataclasses.replace(self.bank, next_obs=stored_next, inputs=inputs)
         losses = []
         if self.buffer.can_sample():
             agent, cfg = self.agent, self.agent.config
