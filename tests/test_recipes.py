@@ -184,6 +184,35 @@ def test_a_per_step_decoder_reads_each_step_alone():
     assert not torch.allclose(moved[:, 2], rewards[:, 2])
 
 
+@pytest.mark.parametrize("per_step", [False, True])
+def test_a_decoder_that_does_not_see_the_partner_ignores_its_state_entries(per_step):
+    from rili.agents.networks import Decoder
+
+    torch.manual_seed(0)
+    h, obs, act = 3, 4, 1
+    decoder = Decoder(h * (obs + act), 5, h, 16, per_step=per_step, obs_dim=obs, hidden_obs=(2, 3))
+    states, actions, z = torch.randn(6, h, obs), torch.randn(6, h, act), torch.randn(6, 5)
+    xi = lambda s: torch.cat([s.reshape(6, -1), actions.reshape(6, -1)], -1)  # noqa: E731
+    rewards = decoder(xi(states), z)
+    partner_moved, ego_moved = states.clone(), states.clone()
+    partner_moved[..., 2:] += 1.0
+    ego_moved[..., 0] += 1.0
+    torch.testing.assert_close(decoder(xi(partner_moved), z), rewards)
+    assert not torch.allclose(decoder(xi(ego_moved), z), rewards)
+    assert "keep" not in decoder.state_dict()  # it follows the config: checkpoints are unchanged
+
+
+def test_on_driving_the_decoder_can_be_kept_from_seeing_the_partner_car(tmp_path):
+    agent = Agent("driving", "rili", decoder_sees_partner=False, **TINY)
+    assert agent.env.partner_obs == (2, 3)
+    assert agent.decoder.keep.view(-1)[: agent.horizon * 4].view(agent.horizon, 4).tolist() == [[1, 1, 0, 0]] * agent.horizon
+    assert Agent("driving", "rili", **TINY).decoder.keep is None  # the paper's decoder sees everything
+    assert Agent("circle", "rili", decoder_sees_partner=False, **TINY).decoder.keep is None  # Circle shows no partner
+    agent.learn(TINY["warmup"] + 2, progress=False)
+    agent.save(tmp_path / "run")
+    assert Agent.load(tmp_path / "run").decoder.keep is not None
+
+
 def test_latent_weight_decay_uses_adamw():
     assert isinstance(Agent("circle", "rili", latent_weight_decay=0.01, **TINY).latent_opt, torch.optim.AdamW)
     assert type(Agent("circle", "rili", recipe="paper", **TINY).latent_opt) is torch.optim.Adam

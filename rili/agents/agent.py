@@ -122,7 +122,8 @@ class Agent:
             if cfg.latent == "learned":
                 self.encoder = Encoder(self.buffer.feature_dim, cfg.latent_dim, cfg.encoder_hidden).to(dev)
                 self.decoder = Decoder(self.horizon * (self.obs_dim + self.act_dim), cfg.latent_dim, self.horizon,
-                                       cfg.decoder_hidden, per_step=cfg.per_step_decoder, obs_dim=self.obs_dim).to(dev)
+                                       cfg.decoder_hidden, per_step=cfg.per_step_decoder, obs_dim=self.obs_dim,
+                                       hidden_obs=() if cfg.decoder_sees_partner else env.partner_obs).to(dev)
         # The encoder whose z the policy and critics read: the encoder itself (the paper), or a
         # slowly moving copy of it, so that the policy's input does not drift under it.
         self.policy_encoder: Encoder | None = self.encoder

@@ -60,6 +60,9 @@ class AgentConfig:
         per_step_decoder: the decoder predicts each step's reward from that step alone (see
             :class:`~rili.agents.networks.Decoder`) instead of all H from the whole trajectory.
         latent_weight_decay: decoupled weight decay (AdamW) of the encoder and decoder.
+        decoder_sees_partner: the decoder reads the whole state (the paper). False: the state's entries
+            that show the partner (the environment's ``partner_obs``; Driving: the partner car) are
+            zeroed in its input, so that what the partner does has to come from z.
         reward_scale: rewards are multiplied by this before entering the losses (Circle's are ~ -100).
         warmup: interactions of uniformly random actions before updates start.
         updates_per_step: gradient updates per environment step (1, as in the paper).
@@ -92,6 +95,7 @@ class AgentConfig:
     n_step: int = 1
     policy_encoder_tau: float | None = None
     latent_weight_decay: float = 0.0
+    decoder_sees_partner: bool = True
     reward_scale: float = 0.01
     warmup: int = 20
     updates_per_step: float = 1.0

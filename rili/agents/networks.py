@@ -9,6 +9,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import torch
 from torch import nn
@@ -89,9 +90,18 @@ class Decoder(nn.Module):
     """
 
     def __init__(self, trajectory_dim: int, latent_dim: int, horizon: int, hidden: int = 64,
-                 per_step: bool = False, obs_dim: int | None = None) -> None:
+                 per_step: bool = False, obs_dim: int | None = None, hidden_obs: Sequence[int] = ()) -> None:
         super().__init__()
         self.horizon, self.per_step = horizon, per_step
+        # hidden_obs: state entries zeroed in every step of xi (the partner's, which z must carry instead).
+        keep = None
+        if hidden_obs:
+            if obs_dim is None:
+                raise ValueError("hiding state entries needs obs_dim")
+            keep = torch.ones(trajectory_dim)
+            for t in range(horizon):
+                keep[[t * obs_dim + i for i in hidden_obs]] = 0.0
+        self.register_buffer("keep", keep, persistent=False)  # not in checkpoints: it follows the config
         if per_step:
             if obs_dim is None:
                 raise ValueError("a per-step decoder needs obs_dim")
@@ -102,6 +112,8 @@ class Decoder(nn.Module):
             self.net = mlp(trajectory_dim + latent_dim, hidden, horizon)
 
     def forward(self, trajectory: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        if self.keep is not None:
+            trajectory = trajectory * self.keep
         if not self.per_step:
             return self.net(torch.cat([trajectory, z], dim=-1))
         b, h = trajectory.shape[0], self.horizon

@@ -103,6 +103,9 @@ class PartnerEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
     horizon: int
     strategy_dim: int
+    # The observation's entries that show the partner (Driving: the partner car's position); a decoder
+    # that does not see them must learn the partner from z (``AgentConfig.decoder_sees_partner``).
+    partner_obs: tuple[int, ...] = ()
     default_partners: tuple[str, ...] = ("dynamics1", "dynamics2", "dynamics3")
 
     def __init__(

@@ -148,6 +148,7 @@ class DrivingEnv(PartnerEnv):
     """
 
     strategy_dim = 3
+    partner_obs = (2, 3)  # the partner car's x and y
 
     def __init__(
         self,
