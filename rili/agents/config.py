@@ -163,6 +163,7 @@ RECIPES: dict[str, dict[str, Any]] = {
         "min_updates_per_interaction": 10,  # Tower (H = 1) learns from 10 updates per interaction, not 1
         "encoder_hidden": 256,  # with decoder_hidden: a latent that knows the partner more precisely
         "decoder_hidden": 256,
+        "decoder_sees_partner": False,  # Driving: z, not the partner car in the decoder's input, tells the merge lane
     },
 }
 DEFAULT_RECIPE = "default"
