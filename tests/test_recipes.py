@@ -205,7 +205,8 @@ def test_a_decoder_that_does_not_see_the_partner_ignores_its_state_entries(per_s
 def test_on_driving_the_decoder_can_be_kept_from_seeing_the_partner_car(tmp_path):
     agent = Agent("driving", "rili", **TINY)  # the default recipe
     assert agent.env.partner_obs == (2, 3)
-    assert agent.decoder.keep.view(-1)[: agent.horizon * 4].view(agent.horizon, 4).tolist() == [[1, 1, 0, 0]] * agent.horizon
+    states = agent.decoder.keep[: agent.horizon * 4].view(agent.horizon, 4)  # xi: the H states first, then actions
+    assert states.tolist() == [[1, 1, 0, 0]] * agent.horizon and agent.decoder.keep[agent.horizon * 4:].all()
     assert Agent("driving", "rili", recipe="paper", **TINY).decoder.keep is None  # the paper's decoder sees everything
     assert Agent("circle", "rili", **TINY).decoder.keep is None  # Circle shows no partner
     agent.learn(TINY["warmup"] + 2, progress=False)

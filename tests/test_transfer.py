@@ -107,7 +107,8 @@ def test_an_executed_bank_trajectory_keeps_the_states_the_new_partner_produced(r
     built = copy.deepcopy(transfer.bank)
     record = transfer.interact()
     row, slot = record["choice"], (transfer.buffer.total - 1) % transfer.buffer.capacity
-    observed = Agent.decoder_input(transfer.buffer.next_obs[slot : slot + 1], transfer.buffer.actions[slot : slot + 1])[0]
+    executed = slice(slot, slot + 1)
+    observed = Agent.decoder_input(transfer.buffer.next_obs[executed], transfer.buffer.actions[executed])[0]
     others = [j for j in range(len(built)) if j != row]
     assert torch.equal(transfer.bank.inputs[others], built.inputs[others])
     assert torch.equal(transfer.bank.actions, built.actions)
