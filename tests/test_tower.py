@@ -109,6 +109,8 @@ def test_observation_and_info():
     grid = obs[4:].reshape(4, 4)  # row = position, column = block
     assert tuple(grid.argmax(axis=1)) == info["tower"] == (Y, R, G, P)
     assert grid.sum() == 4
+    # the tower is the partner's doing: a decoder that does not see the partner does not see it
+    assert env.partner_obs == tuple(range(4, 20)) and rili.make("tower").partner_obs == ()
 
 
 def test_partner_keeps_its_rule_and_a_switch_changes_it():

@@ -180,6 +180,8 @@ class TowerEnv(PartnerEnv):
         self.closeness = closeness
         self.observe_tower = bool(observe_tower)
         obs_dim = N_BLOCKS + (N_BLOCKS * N_BLOCKS if self.observe_tower else 0)
+        # The tower is what the partner built: a decoder that reads it would read the reward off it.
+        self.partner_obs = tuple(range(N_BLOCKS, obs_dim))
         self.observation_space = spaces.Box(0.0, 1.0, shape=(obs_dim,), dtype=np.float32)
         self.action_space = spaces.Box(0.0, 1.0, shape=(N_BLOCKS,), dtype=np.float32)
         self._fill: tuple[int, ...] = FILL_ORDERS["bottom-up"]
