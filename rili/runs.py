@@ -78,6 +78,10 @@ def read_run(run_dir: str | os.PathLike) -> RunSpec:
     if not path.exists():
         raise FileNotFoundError(f"{run_dir} holds no {RUN_FILE}: not a run directory")
     run = json.loads(path.read_text())
+    if "config" in run:  # recorded whole; keys added since then: as the code was when it was recorded
+        from rili.agents.config import saved_config
+
+        run["config"] = saved_config(run["config"])
     known = {f.name for f in fields(RunSpec)}
     return RunSpec(**{k: v for k, v in run.items() if k in known})
 

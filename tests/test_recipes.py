@@ -1,12 +1,14 @@
 """Training recipes: the paper's kept exactly by name, and each mechanism of the default one."""
 
 import dataclasses
+import json
 import math
 
 import numpy as np
 import pytest
 import torch
 
+from rili import runs
 from rili.agents import Agent, AgentConfig, make_config
 from rili.agents.config import RECIPES
 from rili.agents.diagnostics import buffer_latent_r2, probe_r2
@@ -55,6 +57,28 @@ def test_a_checkpoint_from_before_recipes_loads_as_the_papers(tmp_path):
     torch.save(state, tmp_path / "old.pt")
     loaded = Agent.load(tmp_path / "old.pt")
     assert loaded.config.recipe == "paper" and loaded.target_entropy == -2
+
+
+def test_a_key_added_after_a_save_keeps_the_behaviour_the_model_was_trained_with(tmp_path):
+    # A Driving model of the default recipe saved before decoder_sees_partner existed had a decoder
+    # that saw the partner car; today's default hides it, so loading must not take the recipe's value.
+    agent = Agent("driving", "rili", **TINY)
+    state = agent.state_dict()
+    del state["config"]["decoder_sees_partner"]
+    torch.save(state, tmp_path / "old.pt")
+    loaded = Agent.load(tmp_path / "old.pt")
+    assert loaded.config.recipe == "default" and loaded.config.decoder_sees_partner
+    assert loaded.decoder.keep is None
+
+    spec = runs.RunSpec(env="driving", algorithm="rili", seed=0, interactions=5, config=dict(TINY))
+    run_dir = tmp_path / "recorded"
+    run_dir.mkdir()
+    record = spec.record()
+    del record["config"]["decoder_sees_partner"]
+    (run_dir / runs.RUN_FILE).write_text(json.dumps(record))
+    assert runs.read_run(run_dir).config["decoder_sees_partner"] is True
+    with pytest.raises(ValueError, match="differs in config"):
+        runs.check_run_dir(spec, run_dir)  # not the training today's default would continue
 
 
 def test_reward_feedback_shows_the_policy_the_previous_steps_reward(monkeypatch):

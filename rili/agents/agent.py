@@ -30,7 +30,7 @@ import torch.nn.functional as F
 
 import rili.envs
 from rili.agents.buffer import InteractionBuffer, Windows
-from rili.agents.config import AgentConfig, make_config
+from rili.agents.config import AgentConfig, make_config, saved_config
 from rili.agents.diagnostics import buffer_latent_r2
 from rili.agents.networks import Actor, Decoder, Encoder, TwinCritic
 from rili.envs.core import InteractionRecord, PartnerEnv
@@ -648,5 +648,5 @@ def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
         raise ValueError(f"{path} is not a readable rili checkpoint (corrupt or truncated?): {exc}") from None
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{path} is not a rili checkpoint (expected format {CHECKPOINT_FORMAT})")
-    state["config"].setdefault("recipe", "paper")  # checkpoints from before recipes were the paper's
+    state["config"] = saved_config(state["config"])  # keys added since it was saved: as the code was then
     return state

@@ -169,6 +169,14 @@ RECIPES: dict[str, dict[str, Any]] = {
 DEFAULT_RECIPE = "default"
 
 
+def saved_config(config: dict[str, Any]) -> dict[str, Any]:
+    """A whole configuration as an earlier version saved it (a checkpoint's, a run's ``run.json``),
+    completed: the keys it lacks get :class:`AgentConfig`'s defaults, the paper's, because that is
+    what the code did before each of them existed (every later mechanism is off there), not the
+    value today's recipe would give them. Configurations from before recipes are ``paper``'s."""
+    return {**AgentConfig().to_dict(), "recipe": "paper", **config}
+
+
 def make_config(algorithm: str, recipe: str | None = None, **overrides: Any) -> AgentConfig:
     """The config of ``algorithm`` under ``recipe`` (:data:`DEFAULT_RECIPE` if None) with
     ``overrides`` applied on top (unknown keys are an error)."""
