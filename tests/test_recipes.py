@@ -275,3 +275,66 @@ def test_short_interactions_get_a_floor_of_updates():
     assert circle.updates_done == circle.horizon  # H = 10 updates exceed the floor
     with pytest.raises(ValueError, match="min_updates_per_interaction"):
         make_config("rili", min_updates_per_interaction=-1)
+
+
+def test_a_refined_latent_reads_only_the_steps_before_t_and_starts_as_z():
+    agent = Agent("circle", "rili", refine_latent=True, **TINY)
+    h, z = agent.horizon, torch.randn(agent.config.latent_dim)
+    rng = np.random.default_rng(0)
+    next_obs, actions, rewards = rng.normal(size=(h, 2)), rng.normal(size=(h, 2)), rng.normal(size=h) * 100
+    # U starts at zero: before any training z_t is z.
+    torch.testing.assert_close(agent.refined_latent(z, 3, next_obs, actions, rewards), z)
+    with torch.no_grad():
+        for p in agent.encoder.refine.parameters():
+            p.normal_()
+    t = 3
+    z_t = agent.refined_latent(z, t, next_obs, actions, rewards)
+    assert not torch.allclose(z_t, z)
+    later = [a.copy() for a in (next_obs, actions, rewards)]
+    for a in later:
+        a[t:] += 5.0  # steps t .. H - 1 have not happened yet: they must not matter
+    torch.testing.assert_close(agent.refined_latent(z, t, *later), z_t)
+    earlier = rewards.copy()
+    earlier[t - 1] += 50.0  # the reward of step t - 1 has been seen
+    assert not torch.allclose(agent.refined_latent(z, t, next_obs, actions, earlier), z_t)
+
+
+def test_each_refined_latent_is_trained_on_the_rewards_still_to_come():
+    agent = Agent("circle", "rili", refine_latent=True, **TINY)
+    agent.learn(TINY["warmup"] + 1, progress=False)
+    w = agent.buffer.sample(5, agent.config.history, agent.rng)
+    scale, h = agent.config.reward_scale, agent.horizon
+    rewards = w.rewards * scale
+    loss, zs, z_next = agent.latent_loss(w.window, w.next_obs, w.actions, rewards)
+    assert zs.shape == (5, h, agent.config.latent_dim) and z_next.shape == (5, agent.config.latent_dim)
+    torch.testing.assert_close(zs[:, 0], agent.encoder(w.history))  # z_0 is the interaction's z
+    xi = agent.decoder_input(w.next_obs, w.actions)
+    predicted = torch.stack([agent.decoder(xi, zs[:, t]) for t in range(h)], dim=1)  # (B, t, step)
+    expected = sum(((predicted[:, t, t:] - rewards[:, t:]) ** 2).sum() for t in range(h)) / (5 * h * (h + 1) / 2)
+    torch.testing.assert_close(loss, expected)
+    # The critics' inputs read z_t at step t and the next interaction's z after the last step.
+    x, x_next = agent.transition_inputs(w, zs.detach(), z_next)
+    latent = slice(2 + 1, 2 + 1 + agent.config.latent_dim)  # after (x, y) and t / H
+    torch.testing.assert_close(x.view(5, h, -1)[:, :, latent], zs.detach())
+    torch.testing.assert_close(x_next.view(5, h, -1)[:, :-1, latent], zs.detach()[:, 1:])
+    torch.testing.assert_close(x_next.view(5, h, -1)[:, -1, latent], z_next)
+
+
+def test_a_refined_latent_is_what_the_policy_acts_on_and_it_survives_a_checkpoint(tmp_path):
+    agent = Agent("circle", "rili", refine_latent=True, **TINY).learn(TINY["warmup"] + 3, progress=False)
+    seen = []
+    agent.predict = lambda obs, t, z, deterministic=True, prev_reward=0.0: seen.append(z.clone()) or np.zeros(2)
+    env = agent.make_env(partner="dynamics1")
+    obs, info = env.reset(seed=1)
+    z = agent.latent(torch.zeros(agent.config.history, agent.buffer.feature_dim), info)
+    record = agent.run_interaction(env, obs, info, z, policy="mean")
+    torch.testing.assert_close(seen[0], z)
+    for t in range(1, agent.horizon):
+        torch.testing.assert_close(seen[t], agent.refined_latent(z, t, record.next_obs, record.actions, record.rewards))
+    loaded = Agent.load(agent.save(tmp_path / "c.pt"))
+    assert loaded.config.refine_latent and loaded.encoder.refine is not None
+    assert Agent("circle", "rili", recipe="paper", **TINY).encoder.refine is None
+    with pytest.raises(ValueError, match="per_step_decoder"):
+        make_config("rili", refine_latent=True, per_step_decoder=True)
+    with pytest.raises(ValueError, match="policy_encoder_tau"):
+        make_config("rili", refine_latent=True, policy_encoder_tau=0.1)

@@ -120,7 +120,8 @@ class Agent:
             self.encoder: Encoder | None = None
             self.decoder: Decoder | None = None
             if cfg.latent == "learned":
-                self.encoder = Encoder(self.buffer.feature_dim, cfg.latent_dim, cfg.encoder_hidden).to(dev)
+                self.encoder = Encoder(self.buffer.feature_dim, cfg.latent_dim, cfg.encoder_hidden,
+                                       refine=cfg.refine_latent).to(dev)
                 self.decoder = Decoder(self.horizon * (self.obs_dim + self.act_dim), cfg.latent_dim, self.horizon,
                                        cfg.decoder_hidden, per_step=cfg.per_step_decoder, obs_dim=self.obs_dim,
                                        hidden_obs=() if cfg.decoder_sees_partner else env.partner_obs).to(dev)
@@ -152,6 +153,13 @@ class Agent:
         self._time = (torch.arange(h, device=dev, dtype=torch.float32) / h).view(1, h, 1)
         # After step t the next state is s_{t+1}; after the last step it is s_0 of the next interaction.
         self._next_time = torch.cat([torch.arange(1, h, device=dev), torch.zeros(1, device=dev)]).view(1, h, 1) / h
+        # refine_latent: row t of _prefix_mask keeps the features of an interaction's steps before t (the
+        # layout of InteractionBuffer.interaction_features: H states, H actions, H rewards); row t of
+        # _future_mask marks the rewards z_t must predict, those of steps t .. H - 1.
+        steps = torch.arange(h, device=dev)
+        step_of_feature = torch.cat([steps.repeat_interleave(self.obs_dim), steps.repeat_interleave(self.act_dim), steps])
+        self._prefix_mask = (step_of_feature.view(1, -1) < steps.view(-1, 1)).float()  # (H, F)
+        self._future_mask = (steps.view(1, -1) >= steps.view(-1, 1)).float()  # (H, H): [t, j] = j >= t
         self.interactions_done = 0
         self.updates_done = 0
         self._update_credit = 0.0
@@ -221,8 +229,10 @@ class Agent:
         actions, rewards = np.zeros((h, self.act_dim)), np.zeros(h)
         last_info = info
         reward = 0.0
+        refine = self.config.refine_latent and not callable(policy)
         for t in range(h):
-            action = policy(obs, t) if callable(policy) else self.act(obs, t, z, policy, prev_reward=reward)
+            z_t = self.refined_latent(z, t, next_obs, actions, rewards) if refine and t else z
+            action = policy(obs, t) if callable(policy) else self.act(obs, t, z_t, policy, prev_reward=reward)
             next_o, reward, _, _, last_info = env.step(action)
             observations[t], actions[t], rewards[t] = obs, np.clip(action, self.action_low, self.action_high), reward
             next_obs[t] = next_o
@@ -231,6 +241,14 @@ class Agent:
                 frames.append(env.render())
         return InteractionRecord(obs=observations, next_obs=next_obs, actions=actions, rewards=rewards,
                                  strategy=info["strategy"], partner=info["partner"], info=last_info)
+
+    @torch.no_grad()
+    def refined_latent(self, z: torch.Tensor, t: int, next_obs: np.ndarray, actions: np.ndarray,
+                       rewards: np.ndarray) -> torch.Tensor:
+        """z_t (``refine_latent``): the interaction's z refined from its steps before t, whose states
+        after them, actions and rewards are the first t rows of the (H, .) arrays (the rest unread)."""
+        prefix = self.buffer.interaction_features(next_obs, actions, rewards).to(self.device) * self._prefix_mask[t]
+        return self.policy_encoder.refined(z, prefix, self._time[0, t])
 
     # --------------------------------------------------------------- learning
     def begin(self, env: PartnerEnv | None = None, seed: int | None = None) -> None:
@@ -363,9 +381,20 @@ class Agent:
                     rewards: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Equation 1: the decoder's squared error on an interaction's (scaled) rewards under z^n.
 
-        Returns the loss, z^n and z^{n+1} (the latter without a graph: a bootstrap target)."""
+        Returns the loss, z^n and z^{n+1} (the latter without a graph: a bootstrap target). With
+        ``refine_latent``, z^n is per step, (B, H, latent): z_t refined from the interaction's first t
+        steps, and the loss is the error of each z_t on the rewards of steps t .. H - 1."""
         z, z_next = self.encoder.pair(window)  # z^n, and z^{n+1} (no gradient: a target)
-        return F.mse_loss(self.decoder(self.decoder_input(next_obs, actions), z), rewards), z, z_next
+        xi = self.decoder_input(next_obs, actions)
+        if not self.config.refine_latent:
+            return F.mse_loss(self.decoder(xi, z), rewards), z, z_next
+        b, h = xi.shape[0], self.horizon
+        prefixes = window[:, -1].unsqueeze(1) * self._prefix_mask[1:]  # interaction n's first 1 .. H - 1 steps
+        later = self.encoder.refined(z.unsqueeze(1).expand(b, h - 1, z.shape[-1]), prefixes,
+                                     self._time[:, 1:].expand(b, h - 1, 1))
+        zs = torch.cat([z.unsqueeze(1), later], dim=1)  # (B, H, latent): z_0 = z
+        errors = (self.decoder(xi.unsqueeze(1).expand(b, h, xi.shape[-1]), zs) - rewards.unsqueeze(1)).square()
+        return (errors * self._future_mask).sum() / (b * self._future_mask.sum()), zs, z_next
 
     def latent_update(self, w: Windows) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """One Adam step of Equation 1 on the encoder and decoder from windows ``w``.
@@ -413,14 +442,14 @@ class Agent:
         """The policy's and critics' inputs x_t and x_{t+1} for every step of the B interactions in
         ``w``, (B * H, in) each: x_t = (s_t, t / H, z^n[, r_{t-1}]); after an interaction's last step
         the next input is the next interaction's (s_0, 0, z^{n+1}[, 0]), so the critic bootstraps
-        across the boundary."""
+        across the boundary. ``z`` is (B, latent), or (B, H, latent) per step (``refine_latent``)."""
         b, h, dev = w.obs.shape[0], self.horizon, self.device
-        zs = z.unsqueeze(1).expand(b, h, z.shape[-1])
+        zs = z if z.dim() == 3 else z.unsqueeze(1).expand(b, h, z.shape[-1])  # per step (refine_latent) or not
         x = [w.obs.to(dev), self._time.expand(b, h, 1), zs]
         x_next = [
             torch.cat([w.next_obs[:, :-1].to(dev), w.next_first_obs.to(dev).unsqueeze(1)], dim=1),
             self._next_time.expand(b, h, 1),
-            torch.cat([zs[:, :-1], z_next.unsqueeze(1)], dim=1),
+            torch.cat([zs[:, 1:], z_next.unsqueeze(1)], dim=1),  # z_{t+1}; after the last step z^{n+1}
         ]
         if self.config.reward_feedback:  # the reward of the step before (0 at an interaction's first step)
             seen = w.rewards.to(dev) * self.config.reward_scale
@@ -448,7 +477,8 @@ class Agent:
             z = z_next = torch.zeros(b, 0, device=dev)
         if cfg.stability_weight > 0:  # SILI: reward a latent strategy that stays put
             rewards = rewards.clone()
-            rewards[:, -1] -= cfg.stability_weight * (z_next - z).pow(2).sum(-1)
+            z_start = z[:, 0] if cfg.refine_latent else z  # the interaction's own z, before refining
+            rewards[:, -1] -= cfg.stability_weight * (z_next - z_start).pow(2).sum(-1)
 
         # 2. SAC on every step of interaction n (Equation 2).
         x, x_next = self.transition_inputs(w, z, z_next)

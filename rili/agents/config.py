@@ -60,6 +60,11 @@ class AgentConfig:
         per_step_decoder: the decoder predicts each step's reward from that step alone (see
             :class:`~rili.agents.networks.Decoder`) instead of all H from the whole trajectory.
         latent_weight_decay: decoupled weight decay (AdamW) of the encoder and decoder.
+        refine_latent: z is refined at every step of an interaction from the steps so far, z_t = z +
+            U(z, the interaction's first t steps) (U: :class:`~rili.agents.networks.Encoder`'s ``refine``),
+            and U learns it as the encoder does, from the decoder: z_t must predict the rewards of the
+            interaction's steps t .. H - 1. The rewards so far reveal where the partner is, and the policy
+            and critics read z_t, a belief that sharpens within the interaction. False: z for all H steps.
         decoder_sees_partner: the decoder reads the whole state (the paper). False: the state's entries
             that show the partner (the environment's ``partner_obs``; Driving: the partner car) are
             zeroed in its input, so that what the partner does has to come from z.
@@ -95,6 +100,7 @@ class AgentConfig:
     n_step: int = 1
     policy_encoder_tau: float | None = None
     latent_weight_decay: float = 0.0
+    refine_latent: bool = False
     decoder_sees_partner: bool = True
     reward_scale: float = 0.01
     warmup: int = 20
@@ -122,6 +128,10 @@ class AgentConfig:
             (self.policy_encoder_tau is None or 0 < self.policy_encoder_tau <= 1,
              f"policy_encoder_tau must lie in (0, 1] or be None, got {self.policy_encoder_tau}"),
             (self.n_step >= 1, f"n_step must be at least 1, got {self.n_step}"),
+            (not (self.refine_latent and self.per_step_decoder),
+             "refine_latent needs the whole-trajectory decoder: set per_step_decoder=false"),
+            (not (self.refine_latent and self.policy_encoder_tau is not None),
+             "refine_latent and policy_encoder_tau do not combine: set one of them off"),
             (self.latent_weight_decay >= 0, f"latent_weight_decay must be >= 0, got {self.latent_weight_decay}"),
             (self.reward_scale > 0, f"reward_scale must be positive, got {self.reward_scale}"),
             (self.warmup >= 0, f"warmup must be >= 0, got {self.warmup}"),

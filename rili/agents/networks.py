@@ -37,13 +37,26 @@ class Encoder(nn.Module):
     recurrence is written out (the same equations as ``nn.GRU``): the input side of every step is
     one matmul for the whole sequence, which :meth:`pair` shares between the two overlapping
     histories an update needs.
+
+    With ``refine``, :meth:`refined` also updates z within an interaction from its first t steps
+    (the ``refine_latent`` option): z_t = z + U(z, prefix_t, t / H), U an MLP (2 x ``hidden``).
     """
 
-    def __init__(self, interaction_dim: int, latent_dim: int, hidden: int = 128) -> None:
+    def __init__(self, interaction_dim: int, latent_dim: int, hidden: int = 128, refine: bool = False) -> None:
         super().__init__()
         self.embed = nn.Sequential(nn.Linear(interaction_dim, hidden), nn.ReLU())
         self.gru = nn.GRU(hidden, hidden, batch_first=True)
         self.head = nn.Linear(hidden, latent_dim)
+        self.refine = mlp(latent_dim + interaction_dim + 1, hidden, latent_dim) if refine else None
+        if refine:  # U starts at 0: z_t = z until the decoder teaches it otherwise
+            nn.init.zeros_(self.refine[-1].weight)
+            nn.init.zeros_(self.refine[-1].bias)
+
+    def refined(self, z: torch.Tensor, prefix: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        """z_t = z + U(z, prefix, t) for z (..., latent), ``prefix`` (..., F): the interaction's features
+        with every step from t on zeroed, and ``t`` (..., 1): t / H. At t = 0 nothing is known yet:
+        callers use z itself there."""
+        return z + self.refine(torch.cat([z, prefix, t], dim=-1))
 
     def forward(self, history: torch.Tensor) -> torch.Tensor:
         """``history``: (B, k, interaction_dim), oldest first. Returns z: (B, latent_dim)."""
