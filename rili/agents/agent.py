@@ -157,7 +157,8 @@ class Agent:
         # layout of InteractionBuffer.interaction_features: H states, H actions, H rewards); row t of
         # _future_mask marks the rewards z_t must predict, those of steps t .. H - 1.
         steps = torch.arange(h, device=dev)
-        step_of_feature = torch.cat([steps.repeat_interleave(self.obs_dim), steps.repeat_interleave(self.act_dim), steps])
+        step_of_feature = torch.cat([steps.repeat_interleave(self.obs_dim), steps.repeat_interleave(self.act_dim),
+                                     steps])
         self._prefix_mask = (step_of_feature.view(1, -1) < steps.view(-1, 1)).float()  # (H, F)
         self._future_mask = (steps.view(1, -1) >= steps.view(-1, 1)).float()  # (H, H): [t, j] = j >= t
         self.interactions_done = 0
