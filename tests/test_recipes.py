@@ -277,6 +277,21 @@ def test_short_interactions_get_a_floor_of_updates():
         make_config("rili", min_updates_per_interaction=-1)
 
 
+def test_the_discount_per_interaction_is_the_same_whatever_the_interactions_length():
+    circle = Agent("circle", "sac", recipe="paper", interaction_discount=0.6, **TINY)  # H = 10
+    tower = Agent("tower", "sac", recipe="paper", interaction_discount=0.6, **TINY)  # H = 1
+    assert circle.gamma ** circle.horizon == pytest.approx(0.6) and tower.gamma == pytest.approx(0.6)
+    assert Agent("tower", "sac", recipe="paper", **TINY).gamma == 0.99  # unset: gamma per step
+    # `default` keeps Circle's per-step 0.95 exactly, and looks as few interactions ahead on Tower
+    assert Agent("circle", "sac", **TINY).gamma == 0.95
+    assert Agent("tower", "sac", **TINY).gamma == pytest.approx(0.95 ** 10)
+    # an explicit gamma is the one used, over the recipe's discount per interaction
+    assert make_config("rili", gamma=0.98).interaction_discount is None
+    assert Agent("tower", "sac", gamma=0.98, **TINY).gamma == 0.98
+    with pytest.raises(ValueError, match="interaction_discount must lie in"):
+        make_config("rili", interaction_discount=1.0)
+
+
 def test_a_refined_latent_reads_only_the_steps_before_t_and_starts_as_z():
     agent = Agent("circle", "rili", refine_latent=True, **TINY)
     h, z = agent.horizon, torch.randn(agent.config.latent_dim)

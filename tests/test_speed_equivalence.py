@@ -27,6 +27,8 @@ class Reference:
     def __init__(self, agent: Agent) -> None:
         cfg = agent.config
         self.agent, self.cfg = agent, cfg
+        # per step: gamma, or the H-th root of the discount per interaction
+        self.gamma = cfg.gamma if cfg.interaction_discount is None else cfg.interaction_discount ** (1 / agent.horizon)
         self.actor = copy.deepcopy(agent.actor)
         self.q = [self._mlp(agent.critic, e) for e in range(2)]
         self.q_target = [self._mlp(agent.critic_target, e) for e in range(2)]
@@ -131,8 +133,8 @@ class Reference:
             for t in range(h):
                 n = min(cfg.n_step, h - t)
                 for j in range(n):
-                    target[:, t] += cfg.gamma ** j * rewards[:, t + j]
-                target[:, t] += cfg.gamma ** n * v_next[:, t + n - 1]
+                    target[:, t] += self.gamma ** j * rewards[:, t + j]
+                target[:, t] += self.gamma ** n * v_next[:, t + n - 1]
             target = target.reshape(-1)
         xa = torch.cat([x, a], -1)
         critic_loss = sum(F.mse_loss(q(xa).squeeze(-1), target) for q in self.q)
@@ -181,7 +183,8 @@ class Reference:
 
 VARIANTS = {"paper": dict(recipe="paper"), "default": dict(recipe="default"),
             "every-option": dict(recipe="paper", reward_feedback=True, n_step=4, critic_layer_norm=True,
-                                 per_step_decoder=True, entropy_target="normalized")}
+                                 per_step_decoder=True, entropy_target="normalized",
+                                 interaction_discount=0.5)}
 
 
 @pytest.mark.parametrize("variant", list(VARIANTS))

@@ -101,6 +101,8 @@ class Agent:
 
         env = self.env
         self.horizon = env.horizon
+        # The discount per step: gamma, or the H-th root of the discount per interaction.
+        self.gamma = cfg.gamma if cfg.interaction_discount is None else cfg.interaction_discount ** (1.0 / self.horizon)
         self.obs_dim = env.observation_space.shape[0]
         self.act_dim = env.action_space.shape[0]
         self.action_low = env.action_space.low.astype(np.float64)
@@ -419,11 +421,11 @@ class Agent:
             a_next, logp_next = self.actor.sample(x_next, noise=noise_next)
             q_next = self.critic_target(x_next, a_next).amin(0)  # the twin critics' minimum
             if self.config.n_step == 1:
-                target = rewards + self.config.gamma * (q_next - alpha * logp_next)
+                target = rewards + self.gamma * (q_next - alpha * logp_next)
             else:
                 h = self.horizon
                 target = n_step_targets(rewards.view(-1, h), (q_next - alpha * logp_next).view(-1, h),
-                                        self.config.gamma, self.config.n_step).reshape(-1)
+                                        self.gamma, self.config.n_step).reshape(-1)
         q = self.critic(x, a)  # (2, B * H): both critics in one batched pass
         return (q - target).square().mean(-1).sum()  # MSE of Q1 plus MSE of Q2
 

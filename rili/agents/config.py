@@ -39,6 +39,10 @@ class AgentConfig:
         decoder_hidden: width of the decoder's two hidden layers (64).
         batch_size: windows of k + 1 interactions per update (50); each brings H transitions.
         gamma: discount per step; it runs across interactions, so influence on the next one is valued.
+        interaction_discount: if set, the discount across one whole interaction, and the per-step
+            discount is its H-th root (``gamma`` is then not used): the agent looks as many interactions
+            ahead whatever the interaction's length (Tower's H = 1 against Circle's 10). An explicit
+            ``gamma`` override (``--set gamma=...``) turns a recipe's interaction_discount off.
         tau: Polyak rate of the target critics.
         lr, latent_lr: Adam learning rates of SAC and of the encoder/decoder.
         alpha: initial entropy temperature; ``autotune_alpha`` tunes it towards ``-act_dim``.
@@ -88,6 +92,7 @@ class AgentConfig:
     decoder_hidden: int = 64
     batch_size: int = 50
     gamma: float = 0.99
+    interaction_discount: float | None = None
     tau: float = 0.005
     lr: float = 3e-4
     latent_lr: float = 1e-3
@@ -120,6 +125,8 @@ class AgentConfig:
             (min(self.hidden, self.encoder_hidden, self.decoder_hidden) >= 1, "network widths must be >= 1"),
             (self.batch_size >= 1, f"batch_size must be at least 1, got {self.batch_size}"),
             (0.0 <= self.gamma < 1.0, f"gamma must lie in [0, 1), got {self.gamma}"),
+            (self.interaction_discount is None or 0.0 <= self.interaction_discount < 1.0,
+             f"interaction_discount must lie in [0, 1) or be None, got {self.interaction_discount}"),
             (0.0 < self.tau <= 1.0, f"tau must lie in (0, 1], got {self.tau}"),
             (self.lr > 0 and self.latent_lr > 0, "learning rates must be positive"),
             (self.alpha > 0, f"alpha must be positive, got {self.alpha}"),
@@ -169,7 +176,9 @@ RECIPES: dict[str, dict[str, Any]] = {
     "default": {
         "entropy_target": "normalized",  # the temperature no longer drives the policy towards uniform
         "reward_feedback": True,  # the policy corrects an imprecise latent within the interaction
-        "gamma": 0.95,  # a horizon of about two interactions: influence on the next one still pays
+        # 0.95 per step where H = 10: a horizon of about two interactions, in which influence on the next one
+        # still pays; the same per interaction where interactions are shorter (Tower, H = 1), not 10x as far
+        "interaction_discount": 0.95 ** 10,
         "min_updates_per_interaction": 10,  # Tower (H = 1) learns from 10 updates per interaction, not 1
         "encoder_hidden": 256,  # with decoder_hidden: a latent that knows the partner more precisely
         "decoder_hidden": 256,
@@ -201,4 +210,7 @@ def make_config(algorithm: str, recipe: str | None = None, **overrides: Any) -> 
     unknown = sorted(set(overrides) - fields)
     if unknown:
         raise ValueError(f"unknown agent parameter(s) {unknown}; accepted: {', '.join(sorted(fields))}")
-    return AgentConfig(**{**RECIPES[recipe], **ALGORITHMS[algorithm], **overrides, "recipe": recipe}).validate()
+    base = {**RECIPES[recipe], **ALGORITHMS[algorithm]}
+    if "gamma" in overrides and "interaction_discount" not in overrides:
+        base.pop("interaction_discount", None)  # the gamma asked for is the one used
+    return AgentConfig(**{**base, **overrides, "recipe": recipe}).validate()
