@@ -49,38 +49,6 @@ def test_windows_are_consecutive_interactions_of_one_stream():
             assert w.next_history[b, j, reward_col] == expected_next
 
 
-def test_a_cut_window_starts_its_stream_later_as_a_fresh_history_does():
-    buf = InteractionBuffer(100, horizon=3, obs_dim=2, act_dim=1, strategy_dim=2, reward_scale=1.0)
-    fill_buffer(buf, 60)
-    whole = buf.sample(400, k=4, rng=np.random.default_rng(0))
-    cut = buf.sample(400, k=4, rng=np.random.default_rng(0), cut=1.0)  # every window cut
-    torch.testing.assert_close(cut.index, whole.index)  # the same interactions, drawn first
-    kept = (cut.window != 0).any(-1)  # (B, k + 1): which of n - 4 .. n are still there
-    first = kept.int().argmax(1)
-    assert set(first.tolist()) == {1, 2, 3, 4}  # j = 1 .. k of the oldest zeroed, each drawn
-    for b in range(400):
-        j = int(first[b])
-        assert not kept[b, :j].any() and kept[b, j:].all()
-        torch.testing.assert_close(cut.window[b, j:], whole.window[b, j:])  # the rest untouched
-    assert (cut.next_history[:, -1] == whole.next_history[:, -1]).all()  # n itself is never cut
-    some = buf.sample(2000, k=4, rng=np.random.default_rng(1), cut=0.25)
-    full = some.index >= 4  # windows whose whole history is in the stream
-    assert 0.2 < float((some.window[full, 0] == 0).all(-1).float().mean()) < 0.3
-
-
-def test_only_a_learned_latent_cuts_histories():
-    for algorithm in ("sac", "oracle"):  # nothing reads the history: the same training with or without
-        plain = Agent("circle", algorithm, seed=2, recipe="paper", **TINY).learn(6, progress=False)
-        cut = Agent("circle", algorithm, seed=2, recipe="paper", history_cut=0.5, **TINY).learn(6, progress=False)
-        for ours, theirs in zip(plain.actor.parameters(), cut.actor.parameters()):
-            torch.testing.assert_close(ours, theirs, rtol=0, atol=0)
-    plain = Agent("circle", "rili", seed=2, recipe="paper", **TINY).learn(6, progress=False)
-    cut = Agent("circle", "rili", seed=2, recipe="paper", history_cut=0.5, **TINY).learn(6, progress=False)
-    assert any((a - b).abs().max() > 0 for a, b in zip(plain.encoder.parameters(), cut.encoder.parameters()))
-    with pytest.raises(ValueError, match="history_cut must lie in"):
-        Agent("circle", "rili", history_cut=1.5, **TINY)
-
-
 def test_ring_buffer_never_mixes_overwritten_history():
     buf = InteractionBuffer(10, horizon=2, obs_dim=1, act_dim=1, strategy_dim=2)
     fill_buffer(buf, 25)

@@ -103,7 +103,6 @@ class Agent:
         self.horizon = env.horizon
         # The discount per step: gamma, or the H-th root of the discount per interaction.
         self.gamma = cfg.gamma if cfg.interaction_discount is None else cfg.interaction_discount ** (1.0 / self.horizon)
-        self.history_cut = cfg.history_cut if cfg.latent == "learned" else 0.0  # only an encoder reads histories
         self.obs_dim = env.observation_space.shape[0]
         self.act_dim = env.action_space.shape[0]
         self.action_low = env.action_space.low.astype(np.float64)
@@ -464,7 +463,7 @@ class Agent:
     def _update(self) -> dict[str, torch.Tensor]:
         """One gradient update on a batch of windows of k + 1 consecutive interactions."""
         cfg, h, dev = self.config, self.horizon, self.device
-        w = self.buffer.sample(cfg.batch_size, cfg.history, self.rng, cut=self.history_cut)
+        w = self.buffer.sample(cfg.batch_size, cfg.history, self.rng)
         b = cfg.batch_size
         actions, rewards = w.actions.to(dev), w.rewards.to(dev) * cfg.reward_scale
         stats: dict[str, torch.Tensor] = {}

@@ -114,12 +114,8 @@ class InteractionBuffer:
             return None
         return oldest, self.total - 2
 
-    def sample(self, batch_size: int, k: int, rng: np.random.Generator, cut: float = 0.0) -> Windows:
-        """B interactions n, each with n + 1 in the same stream, and their k-histories.
-
-        ``cut``: the fraction of windows whose stream is made to start later, as a fresh history does
-        (every evaluation, every new person in the app): their oldest j of the k + 1 interactions are
-        zeroed, j uniform in 1 .. k, so n's history keeps k - j interactions and n + 1's k - j + 1."""
+    def sample(self, batch_size: int, k: int, rng: np.random.Generator) -> Windows:
+        """B interactions n, each with n + 1 in the same stream, and their k-histories."""
         bounds = self._valid_starts()
         if bounds is None:
             raise RuntimeError("the buffer needs at least two consecutive interactions to sample from")
@@ -144,10 +140,6 @@ class InteractionBuffer:
         feats = self.features[window]  # (B, k+1, F)
         n_t = torch.from_numpy(n)
         present = (self.position[slots_t][:, None] + offsets >= 0) & (n_t[:, None] + offsets >= lo)
-        if cut > 0:
-            shortened = rng.random(batch_size) < cut
-            first_kept = np.where(shortened, rng.integers(1, k + 1, size=batch_size), 0)
-            present = present & (offsets + k >= torch.from_numpy(first_kept)[:, None])
         present = present.unsqueeze(-1)
         feats = feats * present
         return Windows(

@@ -72,10 +72,6 @@ class AgentConfig:
         decoder_sees_partner: the decoder reads the whole state (the paper). False: the state's entries
             that show the partner (the environment's ``partner_obs``; Driving: the partner car) are
             zeroed in its input, so that what the partner does has to come from z.
-        history_cut: the fraction of sampled windows whose history is cut short as at the start of a stream
-            (:meth:`~rili.agents.buffer.InteractionBuffer.sample`'s ``cut``). Training is one long stream, so
-            without it the encoder and policy almost never meet the empty or short history that every
-            evaluation and every new person begins with. Learned latents only.
         reward_scale: rewards are multiplied by this before entering the losses (Circle's are ~ -100).
         warmup: interactions of uniformly random actions before updates start.
         updates_per_step: gradient updates per environment step (1, as in the paper).
@@ -111,7 +107,6 @@ class AgentConfig:
     latent_weight_decay: float = 0.0
     refine_latent: bool = False
     decoder_sees_partner: bool = True
-    history_cut: float = 0.0
     reward_scale: float = 0.01
     warmup: int = 20
     updates_per_step: float = 1.0
@@ -145,7 +140,6 @@ class AgentConfig:
             (not (self.refine_latent and self.policy_encoder_tau is not None),
              "refine_latent and policy_encoder_tau do not combine: set one of them off"),
             (self.latent_weight_decay >= 0, f"latent_weight_decay must be >= 0, got {self.latent_weight_decay}"),
-            (0.0 <= self.history_cut <= 1.0, f"history_cut must lie in [0, 1], got {self.history_cut}"),
             (self.reward_scale > 0, f"reward_scale must be positive, got {self.reward_scale}"),
             (self.warmup >= 0, f"warmup must be >= 0, got {self.warmup}"),
             (self.min_updates_per_interaction >= 0,
