@@ -292,20 +292,6 @@ def test_the_discount_per_interaction_is_the_same_whatever_the_interactions_leng
         make_config("rili", interaction_discount=1.0)
 
 
-def test_random_actions_after_warmup_at_the_rate_asked_and_no_draw_without():
-    agent = Agent("tower", "rili", seed=0, random_action_prob=0.3, **TINY)
-    agent.learn(TINY["warmup"], progress=False)
-    policies = [agent.training_policy() for _ in range(2000)]
-    assert 0.26 < policies.count("random") / 2000 < 0.34 and set(policies) == {"random", "sample"}
-    plain = Agent("tower", "rili", seed=0, **TINY)
-    plain.learn(TINY["warmup"], progress=False)
-    state = plain.rng.bit_generator.state
-    assert {plain.training_policy() for _ in range(50)} == {"sample"}
-    assert plain.rng.bit_generator.state == state  # the paper's streams untouched
-    with pytest.raises(ValueError, match="random_action_prob must lie in"):
-        make_config("rili", random_action_prob=1.5)
-
-
 def test_a_refined_latent_reads_only_the_steps_before_t_and_starts_as_z():
     agent = Agent("circle", "rili", refine_latent=True, **TINY)
     h, z = agent.horizon, torch.randn(agent.config.latent_dim)

@@ -201,12 +201,8 @@ class Agent:
         return a[0].cpu().numpy().astype(np.float64)
 
     def training_policy(self) -> str:
-        """How the agent acts while it learns: ``"random"`` during warmup, then ``"sample"`` (or, with
-        probability ``random_action_prob`` at each step, ``"random"`` again)."""
-        if self.interactions_done < self.config.warmup:
-            return "random"
-        p = self.config.random_action_prob
-        return "random" if p > 0 and self.rng.random() < p else "sample"
+        """How the agent acts while it learns: ``"random"`` during warmup, then ``"sample"``."""
+        return "random" if self.interactions_done < self.config.warmup else "sample"
 
     def act(self, obs: np.ndarray, t: int, z: torch.Tensor, policy: str | None = None,
             prev_reward: float = 0.0) -> np.ndarray:

@@ -74,9 +74,6 @@ class AgentConfig:
             zeroed in its input, so that what the partner does has to come from z.
         reward_scale: rewards are multiplied by this before entering the losses (Circle's are ~ -100).
         warmup: interactions of uniformly random actions before updates start.
-        random_action_prob: after warmup, the probability that a training step's action is uniformly random
-            instead of the policy's sample: the critic and the encoder then also see actions the policy has
-            stopped trying, in every context (Tower: other arrangements, when the policy repeats a wrong one).
         updates_per_step: gradient updates per environment step (1, as in the paper).
         min_updates_per_interaction: a floor on the updates per interaction, for short interactions
             (Tower's H = 1 gets one update per interaction from ``updates_per_step`` alone).
@@ -112,7 +109,6 @@ class AgentConfig:
     decoder_sees_partner: bool = True
     reward_scale: float = 0.01
     warmup: int = 20
-    random_action_prob: float = 0.0
     updates_per_step: float = 1.0
     min_updates_per_interaction: float = 0.0
     buffer_size: int = 100_000
@@ -146,8 +142,6 @@ class AgentConfig:
             (self.latent_weight_decay >= 0, f"latent_weight_decay must be >= 0, got {self.latent_weight_decay}"),
             (self.reward_scale > 0, f"reward_scale must be positive, got {self.reward_scale}"),
             (self.warmup >= 0, f"warmup must be >= 0, got {self.warmup}"),
-            (0.0 <= self.random_action_prob <= 1.0,
-             f"random_action_prob must lie in [0, 1], got {self.random_action_prob}"),
             (self.min_updates_per_interaction >= 0,
              f"min_updates_per_interaction must be >= 0, got {self.min_updates_per_interaction}"),
             (self.updates_per_step >= 0, f"updates_per_step must be >= 0, got {self.updates_per_step}"),
