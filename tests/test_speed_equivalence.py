@@ -67,6 +67,18 @@ class Reference:
         _, last = encoder.gru(encoder.embed(history))
         return encoder.head(last[-1])
 
+    def refine(self, z, w):
+        """refine_latent, one step at a time: z_0 = z, z_t = z + U(z, the first t steps, t / H)."""
+        b, h = z.shape[0], self.agent.horizon
+        zs = [z]
+        for t in range(1, h):
+            seen = [x.clone() for x in (w.next_obs, w.actions, w.rewards)]
+            for x in seen:
+                x[:, t:] = 0  # steps t .. H - 1 have not happened yet
+            prefix = self.agent.buffer.interaction_features(*seen)
+            zs.append(z + self.encoder.refine(torch.cat([z, prefix, torch.full((b, 1), t / h)], dim=-1)))
+        return torch.stack(zs, 1)
+
     def sample(self, x):
         mean, log_std = self.actor.trunk(x).chunk(2, dim=-1)  # the plain MLP, nn.Linear layers
         log_std = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
@@ -88,7 +100,12 @@ class Reference:
             z = self.encode(w.history)
             z_next = self.encode(w.next_history)
             trajectory = torch.cat([w.next_obs.reshape(b, -1), w.actions.reshape(b, -1)], dim=-1)
-            loss = F.mse_loss(self.decoder(trajectory, z), rewards)
+            if cfg.refine_latent:  # z_t from the first t steps must predict the rewards of steps t .. H - 1
+                z = self.refine(z, w)
+                errors = [((self.decoder(trajectory, z[:, t]) - rewards)[:, t:]) ** 2 for t in range(h)]
+                loss = sum(e.sum() for e in errors) / sum(e.numel() for e in errors)
+            else:
+                loss = F.mse_loss(self.decoder(trajectory, z), rewards)
             self.latent_opt.zero_grad()
             loss.backward()
             self.latent_opt.step()
@@ -101,9 +118,10 @@ class Reference:
             z, z_next = w.strategy, w.next_strategy
         else:
             z = z_next = torch.zeros(b, 0)
+        zs = z if z.dim() == 3 else z.unsqueeze(1).expand(b, h, z.shape[-1])  # z_t of every step
         if cfg.stability_weight > 0:
             rewards = rewards.clone()
-            rewards[:, -1] -= cfg.stability_weight * ((z_next - z) ** 2).sum(-1)
+            rewards[:, -1] -= cfg.stability_weight * ((z_next - zs[:, 0]) ** 2).sum(-1)
 
         # Equation 2, one transition at a time would read: x_t = (s_t, t/H, z), and after the
         # last step of interaction n the next input is (s_0 of n + 1, 0, z of n + 1).
@@ -112,10 +130,11 @@ class Reference:
         x, x_next = [], []
         for t in range(h):
             fb = [seen[:, t - 1:t] if t else torch.zeros(b, 1)] if cfg.reward_feedback else []
-            x.append(torch.cat([w.obs[:, t], torch.full((b, 1), t / h), z, *fb], dim=-1))
+            x.append(torch.cat([w.obs[:, t], torch.full((b, 1), t / h), zs[:, t], *fb], dim=-1))
             if t < h - 1:
                 fb = [seen[:, t:t + 1]] if cfg.reward_feedback else []
-                x_next.append(torch.cat([w.next_obs[:, t], torch.full((b, 1), (t + 1) / h), z, *fb], dim=-1))
+                x_next.append(torch.cat([w.next_obs[:, t], torch.full((b, 1), (t + 1) / h), zs[:, t + 1], *fb],
+                                        dim=-1))
             else:
                 fb = [torch.zeros(b, 1)] if cfg.reward_feedback else []
                 x_next.append(torch.cat([w.next_first_obs, torch.zeros(b, 1), z_next, *fb], dim=-1))

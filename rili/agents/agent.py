@@ -232,7 +232,7 @@ class Agent:
         actions, rewards = np.zeros((h, self.act_dim)), np.zeros(h)
         last_info = info
         reward = 0.0
-        refine = self.config.refine_latent and not callable(policy)
+        refine = self.encoder is not None and self.encoder.refine is not None and not callable(policy)
         for t in range(h):
             z_t = self.refined_latent(z, t, next_obs, actions, rewards) if refine and t else z
             action = policy(obs, t) if callable(policy) else self.act(obs, t, z_t, policy, prev_reward=reward)
@@ -480,7 +480,7 @@ class Agent:
             z = z_next = torch.zeros(b, 0, device=dev)
         if cfg.stability_weight > 0:  # SILI: reward a latent strategy that stays put
             rewards = rewards.clone()
-            z_start = z[:, 0] if cfg.refine_latent else z  # the interaction's own z, before refining
+            z_start = z[:, 0] if z.dim() == 3 else z  # the interaction's own z, before refining
             rewards[:, -1] -= cfg.stability_weight * (z_next - z_start).pow(2).sum(-1)
 
         # 2. SAC on every step of interaction n (Equation 2).

@@ -136,9 +136,9 @@ class AgentConfig:
              f"policy_encoder_tau must lie in (0, 1] or be None, got {self.policy_encoder_tau}"),
             (self.n_step >= 1, f"n_step must be at least 1, got {self.n_step}"),
             (not (self.refine_latent and self.per_step_decoder),
-             "refine_latent needs the whole-trajectory decoder: set per_step_decoder=false"),
+             "refine_latent needs the whole-trajectory decoder: set per_step_decoder=false or refine_latent=false"),
             (not (self.refine_latent and self.policy_encoder_tau is not None),
-             "refine_latent and policy_encoder_tau do not combine: set one of them off"),
+             "refine_latent and policy_encoder_tau do not combine: set refine_latent=false or policy_encoder_tau=null"),
             (self.latent_weight_decay >= 0, f"latent_weight_decay must be >= 0, got {self.latent_weight_decay}"),
             (self.reward_scale > 0, f"reward_scale must be positive, got {self.reward_scale}"),
             (self.warmup >= 0, f"warmup must be >= 0, got {self.warmup}"),
@@ -183,6 +183,7 @@ RECIPES: dict[str, dict[str, Any]] = {
         "encoder_hidden": 256,  # with decoder_hidden: a latent that knows the partner more precisely
         "decoder_hidden": 256,
         "decoder_sees_partner": False,  # Driving: z, not the partner car in the decoder's input, tells the merge lane
+        "refine_latent": True,  # the rewards so far sharpen z within the interaction (Circle: where the partner is)
     },
 }
 DEFAULT_RECIPE = "default"

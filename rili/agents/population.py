@@ -233,7 +233,7 @@ class Population:
             z = z_next = torch.zeros(s, b, 0, device=dev)
         if cfg.stability_weight > 0:  # SILI: reward a latent strategy that stays put
             rewards = rewards.clone()
-            z_start = z[:, :, 0] if cfg.refine_latent else z  # the interaction's own z, before refining
+            z_start = z[:, :, 0] if z.dim() == 4 else z  # the interaction's own z, before refining
             rewards[:, :, -1] -= cfg.stability_weight * (z_next - z_start).pow(2).sum(-1)
 
         # 2. SAC on every step of interaction n (Equation 2).
