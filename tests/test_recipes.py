@@ -314,6 +314,13 @@ def test_a_refined_latent_reads_only_the_steps_before_t_and_starts_as_z():
     assert not torch.allclose(agent.refined_latent(z, t, next_obs, actions, earlier), z_t)
 
 
+def test_default_refines_a_learned_latent_and_algorithms_without_one_still_run():
+    assert make_config("rili").refine_latent and not make_config("rili", recipe="paper").refine_latent
+    for algorithm in ("sac", "oracle"):  # refine_latent is on, but there is no encoder whose z to refine
+        agent = Agent("circle", algorithm, **TINY).learn(TINY["warmup"] + 2, progress=False)
+        assert agent.encoder is None and agent.updates_done > 0
+
+
 def test_each_refined_latent_is_trained_on_the_rewards_still_to_come():
     agent = Agent("circle", "rili", refine_latent=True, **TINY)
     agent.learn(TINY["warmup"] + 1, progress=False)
