@@ -4,15 +4,17 @@ Usage::
 
     python -m rili.app.pretrain                      # train both, then ship them into rili/models/tower
     python -m rili.app.pretrain --interactions 2000 --out /tmp/tower-models   # a quick try
+    python -m rili.app.pretrain --recipe paper       # how the shipped models were made (before recipes existed)
 
 For each algorithm (RILI, which the ``transfer`` and ``rili`` conditions start from, and SILI)
 this runs exactly ::
 
-    rili train tower ALGO --interactions N --seed 0 --set threads=1 buffer_size=N --out WORK/ALGO
+    rili train tower ALGO --interactions N --seed 0 --recipe RECIPE --set threads=1 buffer_size=N --out WORK/ALGO
 
 — the Tower task with its four default partners (bottom-up, top-down, middle-out-a,
-middle-out-b, switching with probability 0.01), the paper's hyperparameters, one update per
-interaction (H = 1) — so a killed run continues where it stopped when the command is rerun.
+middle-out-b, switching with probability 0.01) under ``--recipe`` (``default`` unless told; the
+shipped models predate recipes and are ``paper``'s: one update per interaction, H = 1, where
+``default`` takes 10) — so a killed run continues where it stopped when the command is rerun.
 Then it *ships* each run: the checkpoint without the SAC optimisers' moment estimates (an
 online learner in the app starts them afresh; the encoder/decoder optimiser, which RILI-Transfer
 continues, keeps its moments) and with only the last ``--keep`` interactions of the replay
@@ -33,13 +35,15 @@ from typing import Any, Sequence
 
 import torch
 
+from rili.agents.config import DEFAULT_RECIPE, RECIPES
 from rili.app.models import BANK_FILE, DEFAULT_MODEL_DIR, load_agent, make_bank, portable_critic, save_bank
 from rili.pretrained import OPTIMISERS_DROPPED, slim_checkpoint
 
 ALGORITHMS = ("rili", "sili")
 
 
-def train(algorithm: str, run_dir: Path, interactions: int, seed: int = 0, progress: bool = True) -> None:
+def train(algorithm: str, run_dir: Path, interactions: int, seed: int = 0, progress: bool = True,
+          recipe: str = DEFAULT_RECIPE) -> None:
     """``rili train tower ALGO`` into ``run_dir`` (resumed if it holds a run already)."""
     from rili.cli import main
 
@@ -47,7 +51,7 @@ def train(algorithm: str, run_dir: Path, interactions: int, seed: int = 0, progr
         argv = ["train", "--resume", str(run_dir), "--interactions", str(interactions)]
     else:
         argv = ["train", "tower", algorithm, "--interactions", str(interactions), "--seed", str(seed),
-                "--set", "threads=1", f"buffer_size={interactions}", "--out", str(run_dir)]
+                "--recipe", recipe, "--set", "threads=1", f"buffer_size={interactions}", "--out", str(run_dir)]
     if not progress:
         argv.append("--no-progress")
     if main(argv) != 0:
@@ -90,6 +94,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m rili.app.pretrain", description=__doc__.split("\n\n")[0])
     parser.add_argument("--interactions", type=int, default=20000, help="training interactions per algorithm")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--recipe", default=DEFAULT_RECIPE, choices=sorted(RECIPES),
+                        help="the training recipe (a resumed run keeps its own)")
     parser.add_argument("--algorithms", nargs="+", default=list(ALGORITHMS), choices=ALGORITHMS)
     parser.add_argument("--work", default="runs/app-pretrain", help="where the full training runs go")
     parser.add_argument("--out", default=str(DEFAULT_MODEL_DIR), help="where the shipped models go")
@@ -101,7 +107,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for algorithm in args.algorithms:
         run_dir = Path(args.work) / algorithm
         if not args.ship_only:
-            train(algorithm, run_dir, args.interactions, args.seed, progress=not args.no_progress)
+            train(algorithm, run_dir, args.interactions, args.seed, progress=not args.no_progress, recipe=args.recipe)
         info = ship(run_dir, Path(args.out) / algorithm, args.keep)
         costs = ", ".join(f"{k} {v:.0f}" for k, v in info["evaluation"]["mean_cost"].items())
         print(f"{algorithm}: {Path(args.out) / algorithm / 'checkpoint.pt'} ({info['bytes'] / 1e6:.1f} MB); cost {costs}")
