@@ -314,6 +314,22 @@ def test_a_refined_latent_reads_only_the_steps_before_t_and_starts_as_z():
     assert not torch.allclose(agent.refined_latent(z, t, next_obs, actions, earlier), z_t)
 
 
+@pytest.mark.parametrize("sees_partner", [False, True])
+def test_a_refined_latent_reads_the_partners_state_only_where_the_decoder_does(sees_partner):
+    agent = Agent("driving", "rili", refine_latent=True, decoder_sees_partner=sees_partner, **TINY)
+    with torch.no_grad():
+        for p in agent.encoder.refine.parameters():
+            p.normal_()
+    h, z = agent.horizon, torch.randn(agent.config.latent_dim)
+    rng = np.random.default_rng(0)
+    next_obs, actions, rewards = rng.normal(size=(h, agent.obs_dim)), rng.normal(size=(h, 1)), rng.normal(size=h)
+    moved = next_obs.copy()
+    moved[:, list(agent.env.partner_obs)] += 1.0  # the partner car elsewhere in the steps already seen
+    same = torch.allclose(agent.refined_latent(z, 4, moved, actions, rewards),
+                          agent.refined_latent(z, 4, next_obs, actions, rewards))
+    assert same != sees_partner
+
+
 def test_default_refines_a_learned_latent_and_algorithms_without_one_still_run():
     assert make_config("rili").refine_latent and not make_config("rili", recipe="paper").refine_latent
     for algorithm in ("sac", "oracle"):  # refine_latent is on, but there is no encoder whose z to refine

@@ -75,6 +75,8 @@ class Reference:
             seen = [x.clone() for x in (w.next_obs, w.actions, w.rewards)]
             for x in seen:
                 x[:, t:] = 0  # steps t .. H - 1 have not happened yet
+            if not self.cfg.decoder_sees_partner:  # nor the partner's state entries
+                seen[0][:, :, list(self.agent.env.partner_obs)] = 0
             prefix = self.agent.buffer.interaction_features(*seen)
             zs.append(z + self.encoder.refine(torch.cat([z, prefix, torch.full((b, 1), t / h)], dim=-1)))
         return torch.stack(zs, 1)
@@ -206,10 +208,15 @@ VARIANTS = {"paper": dict(recipe="paper"), "default": dict(recipe="default"),
                                  interaction_discount=0.5)}
 
 
-@pytest.mark.parametrize("variant", list(VARIANTS))
-@pytest.mark.parametrize("algorithm", ["rili", "sac", "oracle", "sili"])
-def test_fast_update_matches_the_plain_reference(algorithm, variant):
-    agent = Agent("circle", algorithm, seed=3, **VARIANTS[variant], **SMALL)
+# Every algorithm and variant on Circle; and Driving, whose state shows the partner car (hidden from the decoder and
+# from the refinement under default).
+CASES = [("circle", algorithm, variant) for variant in VARIANTS for algorithm in ("rili", "sac", "oracle", "sili")]
+CASES.append(("driving", "rili", "default"))
+
+
+@pytest.mark.parametrize("env,algorithm,variant", CASES)
+def test_fast_update_matches_the_plain_reference(env, algorithm, variant):
+    agent = Agent(env, algorithm, seed=3, **VARIANTS[variant], **SMALL)
     agent.learn(SMALL["warmup"], progress=False)  # a buffer of random interactions; no update yet
     reference = Reference(agent)
     reference.assert_same_weights(atol=0)

@@ -162,6 +162,9 @@ class Agent:
         step_of_feature = torch.cat([steps.repeat_interleave(self.obs_dim), steps.repeat_interleave(self.act_dim),
                                      steps])
         self._prefix_mask = (step_of_feature.view(1, -1) < steps.view(-1, 1)).float()  # (H, F)
+        if not cfg.decoder_sees_partner:  # nor does U: what the partner does must come from z, not its state
+            partner = [t * self.obs_dim + i for t in range(h) for i in env.partner_obs]
+            self._prefix_mask[:, partner] = 0.0
         self._future_mask = (steps.view(1, -1) >= steps.view(-1, 1)).float()  # (H, H): [t, j] = j >= t
         self.interactions_done = 0
         self.updates_done = 0

@@ -71,7 +71,8 @@ class AgentConfig:
             and critics read z_t, a belief that sharpens within the interaction. False: z for all H steps.
         decoder_sees_partner: the decoder reads the whole state (the paper). False: the state's entries
             that show the partner (the environment's ``partner_obs``; Driving: the partner car) are
-            zeroed in its input, so that what the partner does has to come from z.
+            zeroed in its input (and in the steps that ``refine_latent``'s U reads), so that what the
+            partner does has to come from z.
         reward_scale: rewards are multiplied by this before entering the losses (Circle's are ~ -100).
         warmup: interactions of uniformly random actions before updates start.
         updates_per_step: gradient updates per environment step (1, as in the paper).
