@@ -330,10 +330,9 @@ def test_a_refined_latent_reads_the_partners_state_only_where_the_decoder_does(s
     assert same != sees_partner
 
 
-def test_default_refines_a_learned_latent_and_algorithms_without_one_still_run():
-    assert make_config("rili").refine_latent and not make_config("rili", recipe="paper").refine_latent
+def test_algorithms_without_an_encoder_run_with_refine_latent_set():
     for algorithm in ("sac", "oracle"):  # refine_latent is on, but there is no encoder whose z to refine
-        agent = Agent("circle", algorithm, **TINY).learn(TINY["warmup"] + 2, progress=False)
+        agent = Agent("circle", algorithm, refine_latent=True, **TINY).learn(TINY["warmup"] + 2, progress=False)
         assert agent.encoder is None and agent.updates_done > 0
 
 

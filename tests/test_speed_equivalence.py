@@ -203,6 +203,7 @@ class Reference:
 
 
 VARIANTS = {"paper": dict(recipe="paper"), "default": dict(recipe="default"),
+            "refined": dict(recipe="default", refine_latent=True),
             "every-option": dict(recipe="paper", reward_feedback=True, n_step=4, critic_layer_norm=True,
                                  per_step_decoder=True, entropy_target="normalized",
                                  interaction_discount=0.5)}
@@ -211,7 +212,7 @@ VARIANTS = {"paper": dict(recipe="paper"), "default": dict(recipe="default"),
 # Every algorithm and variant on Circle; and Driving, whose state shows the partner car (hidden from the decoder and
 # from the refinement under default).
 CASES = [("circle", algorithm, variant) for variant in VARIANTS for algorithm in ("rili", "sac", "oracle", "sili")]
-CASES.append(("driving", "rili", "default"))
+CASES.append(("driving", "rili", "refined"))
 
 
 @pytest.mark.parametrize("env,algorithm,variant", CASES)

@@ -184,7 +184,6 @@ RECIPES: dict[str, dict[str, Any]] = {
         "encoder_hidden": 256,  # with decoder_hidden: a latent that knows the partner more precisely
         "decoder_hidden": 256,
         "decoder_sees_partner": False,  # Driving: z, not the partner car in the decoder's input, tells the merge lane
-        "refine_latent": True,  # the rewards so far sharpen z within the interaction (Circle: where the partner is)
     },
 }
 DEFAULT_RECIPE = "default"
