@@ -139,7 +139,8 @@ class AgentConfig:
             (not (self.refine_latent and self.per_step_decoder),
              "refine_latent needs the whole-trajectory decoder: set per_step_decoder=false or refine_latent=false"),
             (not (self.refine_latent and self.policy_encoder_tau is not None),
-             "refine_latent and policy_encoder_tau do not combine: set refine_latent=false or policy_encoder_tau=null"),
+             "refine_latent and policy_encoder_tau do not combine: "
+             "set refine_latent=false or policy_encoder_tau=null"),
             (self.latent_weight_decay >= 0, f"latent_weight_decay must be >= 0, got {self.latent_weight_decay}"),
             (self.reward_scale > 0, f"reward_scale must be positive, got {self.reward_scale}"),
             (self.warmup >= 0, f"warmup must be >= 0, got {self.warmup}"),
