@@ -9,7 +9,7 @@ import torch
 import rili
 from rili.agents import ALGORITHMS, Agent, make_config
 from rili.agents.buffer import InteractionBuffer
-from rili.agents.networks import Actor, Decoder, Encoder
+from rili.agents.networks import Actor, Decoder, Encoder, StepEmbedding
 from rili.envs.core import InteractionRecord
 
 TINY = dict(hidden=32, encoder_hidden=16, decoder_hidden=16, batch_size=8, warmup=3, buffer_size=500)
@@ -85,6 +85,26 @@ def test_encoder_reads_a_history_into_a_latent():
     # The GRU is order-sensitive: the history is a sequence, not a set.
     h = torch.randn(1, 3, 7)
     assert not torch.allclose(enc(h), enc(h.flip(1)))
+
+
+def test_a_step_embedding_is_the_mean_of_one_network_over_the_interactions_steps():
+    h, obs_dim, act_dim = 4, 3, 2
+    embed = StepEmbedding(h, obs_dim, act_dim, hidden=8)
+    states, actions, rewards = torch.randn(5, h, obs_dim), torch.randn(5, h, act_dim), torch.randn(5, h)
+    x = torch.cat([states.flatten(1), actions.flatten(1), rewards], dim=-1)  # the buffer's feature layout
+    by_hand = torch.stack([torch.relu(embed.step(torch.cat([states[:, t], actions[:, t], rewards[:, t, None],
+                                                             torch.full((5, 1), t / h)], dim=-1)))
+                           for t in range(h)]).mean(0)
+    torch.testing.assert_close(embed(x), torch.relu(embed.out(by_hand)))
+    assert embed(x.view(5, 1, -1)).shape == (5, 1, 8)  # any leading shape
+    # Step t's reward counts only at step t: moving it to another step changes the embedding.
+    moved = rewards.clone()
+    moved[:, [0, 1]] = moved[:, [1, 0]]
+    assert not torch.allclose(embed(x), embed(torch.cat([states.flatten(1), actions.flatten(1), moved], dim=-1)))
+    encoder = Encoder(h * (obs_dim + act_dim + 1), latent_dim=6, hidden=8, steps=(h, obs_dim, act_dim))
+    z, z_next = encoder.pair(x.view(1, 5, -1))
+    assert z.shape == z_next.shape == (1, 6)
+    torch.testing.assert_close(z, encoder(x.view(1, 5, -1)[:, :-1]))
 
 
 def test_decoder_given_the_true_strategy_fits_the_rewards():

@@ -123,7 +123,9 @@ class Agent:
             self.decoder: Decoder | None = None
             if cfg.latent == "learned":
                 self.encoder = Encoder(self.buffer.feature_dim, cfg.latent_dim, cfg.encoder_hidden,
-                                       refine=cfg.refine_latent).to(dev)
+                                       refine=cfg.refine_latent,
+                                       steps=(self.horizon, self.obs_dim, self.act_dim) if cfg.encoder_per_step
+                                       else None).to(dev)
                 self.decoder = Decoder(self.horizon * (self.obs_dim + self.act_dim), cfg.latent_dim, self.horizon,
                                        cfg.decoder_hidden, per_step=cfg.per_step_decoder, obs_dim=self.obs_dim,
                                        hidden_obs=() if cfg.decoder_sees_partner else env.partner_obs).to(dev)

@@ -69,6 +69,9 @@ class AgentConfig:
             and U learns it as the encoder does, from the decoder: z_t must predict the rewards of the
             interaction's steps t .. H - 1. The rewards so far reveal where the partner is, and the policy
             and critics read z_t, a belief that sharpens within the interaction. False: z for all H steps.
+        encoder_per_step: each interaction enters the encoder's GRU as the mean over its steps of one
+            small MLP of a step (its state, action, reward and t / H; :class:`~rili.agents.networks.StepEmbedding`)
+            instead of one MLP of the whole flattened interaction (the paper's).
         decoder_sees_partner: the decoder reads the whole state (the paper). False: the state's entries
             that show the partner (the environment's ``partner_obs``; Driving: the partner car) are
             zeroed in its input (and in the steps that ``refine_latent``'s U reads), so that what the
@@ -107,6 +110,7 @@ class AgentConfig:
     policy_encoder_tau: float | None = None
     latent_weight_decay: float = 0.0
     refine_latent: bool = False
+    encoder_per_step: bool = False
     decoder_sees_partner: bool = True
     reward_scale: float = 0.01
     warmup: int = 20

@@ -26,6 +26,34 @@ def mlp(in_dim: int, hidden: int, out_dim: int, layers: int = 2) -> nn.Sequentia
     return nn.Sequential(*modules)
 
 
+class StepEmbedding(nn.Module):
+    """An interaction's embedding as the mean over its H steps of one small MLP of each step,
+    phi(s_{t+1}, a_t, r_t, t / H), then a linear layer and ReLU (the ``encoder_per_step`` option).
+
+    Every step shows the partner alike (Circle: each reward is the distance to it), so one network
+    of a step learns that once, where an MLP of the flattened interaction must learn it for each of
+    its H positions. The input is :meth:`~rili.agents.buffer.InteractionBuffer.interaction_features`'
+    layout: H states, H actions, H rewards.
+    """
+
+    def __init__(self, horizon: int, obs_dim: int, act_dim: int, hidden: int, step_hidden: int = 128) -> None:
+        super().__init__()
+        self.horizon, self.obs_dim, self.act_dim = horizon, obs_dim, act_dim
+        # A step has few inputs (Circle: 6): 128 units held the offline probe's R^2 of 256 (docs/recipes.md)
+        # at a quarter of the cost, which is run on all k + 1 interactions' H steps of every window.
+        self.step = mlp(obs_dim + act_dim + 2, step_hidden, step_hidden, layers=1)
+        self.out = nn.Linear(step_hidden, hidden)
+        self.register_buffer("time", torch.arange(horizon, dtype=torch.float32).view(horizon, 1) / horizon,
+                             persistent=False)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        h, lead = self.horizon, x.shape[:-1]
+        states, actions, rewards = x.split([h * self.obs_dim, h * self.act_dim, h], dim=-1)
+        steps = torch.cat([states.reshape(*lead, h, self.obs_dim), actions.reshape(*lead, h, self.act_dim),
+                           rewards.unsqueeze(-1), self.time.expand(*lead, h, 1)], dim=-1)
+        return torch.relu(self.out(torch.relu(self.step(steps)).mean(-2)))
+
+
 class Encoder(nn.Module):
     """E(tau^{i-k}, ..., tau^{i-1}) -> z^i.
 
@@ -42,9 +70,12 @@ class Encoder(nn.Module):
     (the ``refine_latent`` option): z_t = z + U(z, prefix_t, t / H), U an MLP (2 x ``hidden``).
     """
 
-    def __init__(self, interaction_dim: int, latent_dim: int, hidden: int = 128, refine: bool = False) -> None:
+    def __init__(self, interaction_dim: int, latent_dim: int, hidden: int = 128, refine: bool = False,
+                 steps: tuple[int, int, int] | None = None) -> None:
         super().__init__()
-        self.embed = nn.Sequential(nn.Linear(interaction_dim, hidden), nn.ReLU())
+        # steps = (H, obs_dim, act_dim): each interaction embedded step by step (StepEmbedding)
+        self.embed = (StepEmbedding(*steps, hidden) if steps is not None
+                      else nn.Sequential(nn.Linear(interaction_dim, hidden), nn.ReLU()))
         self.gru = nn.GRU(hidden, hidden, batch_first=True)
         self.head = nn.Linear(hidden, latent_dim)
         self.refine = mlp(latent_dim + interaction_dim + 1, hidden, latent_dim) if refine else None
