@@ -58,7 +58,8 @@ class Encoder(nn.Module):
     """E(tau^{i-k}, ..., tau^{i-1}) -> z^i.
 
     Each interaction enters the GRU as one step: its states, actions and (scaled) rewards
-    flattened into a vector, so the recurrence runs over the k interactions of the history.
+    flattened into a vector, so the recurrence runs over the k interactions of the history
+    (with ``steps`` = (H, obs_dim, act_dim), embedded step by step first: :class:`StepEmbedding`).
     Interactions missing at the start of a stream enter as zeros.
 
     The GRU's weights live in ``self.gru`` (an ``nn.GRU``, so checkpoints keep its names), but its
