@@ -107,6 +107,16 @@ def test_a_step_embedding_is_the_mean_of_one_network_over_the_interactions_steps
     torch.testing.assert_close(z, encoder(x.view(1, 5, -1)[:, :-1]))
 
 
+def test_the_default_recipe_learns_the_latent_step_by_step_only_where_an_interaction_has_steps():
+    circle, tower = Agent("circle", "rili"), Agent("tower", "rili")
+    assert circle.config.encoder_per_step and circle.config.per_step_decoder
+    assert isinstance(circle.encoder.embed, StepEmbedding) and circle.decoder.per_step
+    # Tower's interaction is one step: the encoder and decoder of the whole interaction, as before the option.
+    assert tower.horizon == 1 and tower.config.encoder_per_step
+    assert not isinstance(tower.encoder.embed, StepEmbedding) and not tower.decoder.per_step
+    assert not isinstance(Agent("circle", "rili", recipe="paper").encoder.embed, StepEmbedding)
+
+
 def test_decoder_given_the_true_strategy_fits_the_rewards():
     """If z carries the partner's location, D(xi, z) can reconstruct Circle's rewards."""
     env = rili.make("circle", switch_prob=0.0)

@@ -122,12 +122,15 @@ class Agent:
             self.encoder: Encoder | None = None
             self.decoder: Decoder | None = None
             if cfg.latent == "learned":
+                # An interaction of one step (Tower) is its own step: the step-wise forms would only add a layer.
+                stepwise = self.horizon > 1
                 self.encoder = Encoder(self.buffer.feature_dim, cfg.latent_dim, cfg.encoder_hidden,
                                        refine=cfg.refine_latent,
-                                       steps=(self.horizon, self.obs_dim, self.act_dim) if cfg.encoder_per_step
-                                       else None).to(dev)
+                                       steps=(self.horizon, self.obs_dim, self.act_dim)
+                                       if cfg.encoder_per_step and stepwise else None).to(dev)
                 self.decoder = Decoder(self.horizon * (self.obs_dim + self.act_dim), cfg.latent_dim, self.horizon,
-                                       cfg.decoder_hidden, per_step=cfg.per_step_decoder, obs_dim=self.obs_dim,
+                                       cfg.decoder_hidden, per_step=cfg.per_step_decoder and stepwise,
+                                       obs_dim=self.obs_dim,
                                        hidden_obs=() if cfg.decoder_sees_partner else env.partner_obs).to(dev)
         # The encoder whose z the policy and critics read: the encoder itself (the paper), or a
         # slowly moving copy of it, so that the policy's input does not drift under it.

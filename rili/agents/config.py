@@ -62,7 +62,8 @@ class AgentConfig:
             follows it at this Polyak rate (like the target critics), so their input moves slowly;
             the decoder (and RILI-Transfer's scoring) keep the encoder itself. None: the paper's.
         per_step_decoder: the decoder predicts each step's reward from that step alone (see
-            :class:`~rili.agents.networks.Decoder`) instead of all H from the whole trajectory.
+            :class:`~rili.agents.networks.Decoder`) instead of all H from the whole trajectory
+            (where H > 1; with one step per interaction the two are the same).
         latent_weight_decay: decoupled weight decay (AdamW) of the encoder and decoder.
         refine_latent: z is refined at every step of an interaction from the steps so far, z_t = z +
             U(z, the interaction's first t steps) (U: :class:`~rili.agents.networks.Encoder`'s ``refine``),
@@ -71,7 +72,7 @@ class AgentConfig:
             and critics read z_t, a belief that sharpens within the interaction. False: z for all H steps.
         encoder_per_step: each interaction enters the encoder's GRU as the mean over its steps of one
             small MLP of a step (its state, action, reward and t / H; :class:`~rili.agents.networks.StepEmbedding`)
-            instead of one MLP of the whole flattened interaction (the paper's).
+            instead of one MLP of the whole flattened interaction (the paper's); where H > 1.
         decoder_sees_partner: the decoder reads the whole state (the paper). False: the state's entries
             that show the partner (the environment's ``partner_obs``; Driving: the partner car) are
             zeroed in its input (and in the steps that ``refine_latent``'s U reads), so that what the
@@ -189,6 +190,11 @@ RECIPES: dict[str, dict[str, Any]] = {
         "encoder_hidden": 256,  # with decoder_hidden: a latent that knows the partner more precisely
         "decoder_hidden": 256,
         "decoder_sees_partner": False,  # Driving: z, not the partner car in the decoder's input, tells the merge lane
+        # the latent learned step by step: each step's reward is a function of that step and the partner, so
+        # one small network of a step, shared over the H steps, generalises where one of all H steps memorises
+        # (both are the interaction as a whole where H = 1)
+        "encoder_per_step": True,
+        "per_step_decoder": True,
     },
 }
 DEFAULT_RECIPE = "default"
