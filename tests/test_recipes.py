@@ -336,8 +336,10 @@ def test_algorithms_without_an_encoder_run_with_refine_latent_set():
         assert agent.encoder is None and agent.updates_done > 0
 
 
-def test_each_refined_latent_is_trained_on_the_rewards_still_to_come():
-    agent = Agent("circle", "rili", refine_latent=True, per_step_decoder=False, **TINY)
+@pytest.mark.parametrize("per_step_decoder", [False, True])
+def test_each_refined_latent_is_trained_on_the_rewards_still_to_come(per_step_decoder):
+    agent = Agent("circle", "rili", refine_latent=True, per_step_decoder=per_step_decoder, **TINY)
+    assert agent.decoder.per_step == per_step_decoder
     agent.learn(TINY["warmup"] + 1, progress=False)
     w = agent.buffer.sample(5, agent.config.history, agent.rng)
     scale, h = agent.config.reward_scale, agent.horizon
@@ -371,7 +373,5 @@ def test_a_refined_latent_is_what_the_policy_acts_on_and_it_survives_a_checkpoin
     loaded = Agent.load(agent.save(tmp_path / "c.pt"))
     assert loaded.config.refine_latent and loaded.encoder.refine is not None
     assert Agent("circle", "rili", recipe="paper", **TINY).encoder.refine is None
-    with pytest.raises(ValueError, match="per_step_decoder"):
-        make_config("rili", refine_latent=True, per_step_decoder=True)
     with pytest.raises(ValueError, match="policy_encoder_tau"):
         make_config("rili", refine_latent=True, per_step_decoder=False, policy_encoder_tau=0.1)

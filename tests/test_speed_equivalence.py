@@ -203,7 +203,7 @@ class Reference:
 
 
 VARIANTS = {"paper": dict(recipe="paper"), "default": dict(recipe="default"),
-            "refined": dict(recipe="default", refine_latent=True, per_step_decoder=False),
+            "refined": dict(recipe="default", refine_latent=True),
             "every-option": dict(recipe="paper", reward_feedback=True, n_step=4, critic_layer_norm=True,
                                  per_step_decoder=True, encoder_per_step=True, entropy_target="normalized",
                                  interaction_discount=0.5)}

@@ -141,8 +141,6 @@ class AgentConfig:
             (self.policy_encoder_tau is None or 0 < self.policy_encoder_tau <= 1,
              f"policy_encoder_tau must lie in (0, 1] or be None, got {self.policy_encoder_tau}"),
             (self.n_step >= 1, f"n_step must be at least 1, got {self.n_step}"),
-            (not (self.refine_latent and self.per_step_decoder),
-             "refine_latent needs the whole-trajectory decoder: set per_step_decoder=false or refine_latent=false"),
             (not (self.refine_latent and self.policy_encoder_tau is not None),
              "refine_latent and policy_encoder_tau do not combine: "
              "set refine_latent=false or policy_encoder_tau=null"),

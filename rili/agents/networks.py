@@ -161,10 +161,11 @@ class Decoder(nn.Module):
             trajectory = trajectory * self.keep
         if not self.per_step:
             return self.net(torch.cat([trajectory, z], dim=-1))
-        b, h = trajectory.shape[0], self.horizon
+        h, lead = self.horizon, trajectory.shape[:-1]  # any leading shape: (B,), or (B, H) for one z per step
         states, actions = trajectory.split([h * self.obs_dim, h * self.act_dim], dim=-1)
-        steps = torch.cat([states.view(b, h, self.obs_dim), actions.view(b, h, self.act_dim),
-                           self.time.expand(b, h, 1), z.unsqueeze(1).expand(b, h, z.shape[-1])], dim=-1)
+        steps = torch.cat([states.reshape(*lead, h, self.obs_dim), actions.reshape(*lead, h, self.act_dim),
+                           self.time.view(h, 1).expand(*lead, h, 1), z.unsqueeze(-2).expand(*lead, h, z.shape[-1])],
+                          dim=-1)
         return self.net(steps).squeeze(-1)
 
 
