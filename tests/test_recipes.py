@@ -293,7 +293,7 @@ def test_the_discount_per_interaction_is_the_same_whatever_the_interactions_leng
 
 
 def test_a_refined_latent_reads_only_the_steps_before_t_and_starts_as_z():
-    agent = Agent("circle", "rili", refine_latent=True, per_step_decoder=False, **TINY)
+    agent = Agent("circle", "rili", refine_latent=True, **TINY)
     h, z = agent.horizon, torch.randn(agent.config.latent_dim)
     rng = np.random.default_rng(0)
     next_obs, actions, rewards = rng.normal(size=(h, 2)), rng.normal(size=(h, 2)), rng.normal(size=h) * 100
@@ -316,7 +316,7 @@ def test_a_refined_latent_reads_only_the_steps_before_t_and_starts_as_z():
 
 @pytest.mark.parametrize("sees_partner", [False, True])
 def test_a_refined_latent_reads_the_partners_state_only_where_the_decoder_does(sees_partner):
-    agent = Agent("driving", "rili", refine_latent=True, per_step_decoder=False, decoder_sees_partner=sees_partner, **TINY)
+    agent = Agent("driving", "rili", refine_latent=True, decoder_sees_partner=sees_partner, **TINY)
     with torch.no_grad():
         for p in agent.encoder.refine.parameters():
             p.normal_()
@@ -332,7 +332,7 @@ def test_a_refined_latent_reads_the_partners_state_only_where_the_decoder_does(s
 
 def test_algorithms_without_an_encoder_run_with_refine_latent_set():
     for algorithm in ("sac", "oracle"):  # refine_latent is on, but there is no encoder whose z to refine
-        agent = Agent("circle", algorithm, refine_latent=True, per_step_decoder=False, **TINY).learn(TINY["warmup"] + 2, progress=False)
+        agent = Agent("circle", algorithm, refine_latent=True, **TINY).learn(TINY["warmup"] + 2, progress=False)
         assert agent.encoder is None and agent.updates_done > 0
 
 
@@ -360,7 +360,7 @@ def test_each_refined_latent_is_trained_on_the_rewards_still_to_come(per_step_de
 
 
 def test_a_refined_latent_is_what_the_policy_acts_on_and_it_survives_a_checkpoint(tmp_path):
-    agent = Agent("circle", "rili", refine_latent=True, per_step_decoder=False, **TINY).learn(TINY["warmup"] + 3, progress=False)
+    agent = Agent("circle", "rili", refine_latent=True, **TINY).learn(TINY["warmup"] + 3, progress=False)
     seen = []
     agent.predict = lambda obs, t, z, deterministic=True, prev_reward=0.0: seen.append(z.clone()) or np.zeros(2)
     env = agent.make_env(partner="dynamics1")
@@ -374,4 +374,4 @@ def test_a_refined_latent_is_what_the_policy_acts_on_and_it_survives_a_checkpoin
     assert loaded.config.refine_latent and loaded.encoder.refine is not None
     assert Agent("circle", "rili", recipe="paper", **TINY).encoder.refine is None
     with pytest.raises(ValueError, match="policy_encoder_tau"):
-        make_config("rili", refine_latent=True, per_step_decoder=False, policy_encoder_tau=0.1)
+        make_config("rili", refine_latent=True, policy_encoder_tau=0.1)
