@@ -344,13 +344,23 @@ def test_each_refined_latent_is_trained_on_the_rewards_still_to_come(per_step_de
     w = agent.buffer.sample(5, agent.config.history, agent.rng)
     scale, h = agent.config.reward_scale, agent.horizon
     rewards = w.rewards * scale
-    loss, zs, z_next = agent.latent_loss(w.window, w.next_obs, w.actions, rewards)
+    with pytest.raises(ValueError, match="refine_at"):
+        agent.latent_loss(w.window, w.next_obs, w.actions, rewards)
+    # Each window scores z_0 and one drawn z_t: over the draws t = 1 .. H - 1 (the same t in every window,
+    # or each window its own), the loss averages to every z_t's error on every reward still to come.
+    losses = [agent.latent_loss(w.window, w.next_obs, w.actions, rewards, torch.full((5,), t))[0] for t in range(1, h)]
+    mixed = torch.tensor([1, h - 1, 2, 5, 3])
+    loss, zs, z_next = agent.latent_loss(w.window, w.next_obs, w.actions, rewards, mixed)
     assert zs.shape == (5, h, agent.config.latent_dim) and z_next.shape == (5, agent.config.latent_dim)
     torch.testing.assert_close(zs[:, 0], agent.encoder(w.history))  # z_0 is the interaction's z
     xi = agent.decoder_input(w.next_obs, w.actions)
     predicted = torch.stack([agent.decoder(xi, zs[:, t]) for t in range(h)], dim=1)  # (B, t, step)
-    expected = sum(((predicted[:, t, t:] - rewards[:, t:]) ** 2).sum() for t in range(h)) / (5 * h * (h + 1) / 2)
-    torch.testing.assert_close(loss, expected)
+    errors = (predicted - rewards.unsqueeze(1)) ** 2
+    expected = sum(errors[:, t, t:].sum() for t in range(h)) / (5 * h * (h + 1) / 2)
+    torch.testing.assert_close(torch.stack(losses).mean(), expected)
+    drawn = errors[:, 0].sum() + (h - 1) * sum(errors[b, t, t:].sum() for b, t in enumerate(mixed.tolist()))
+    torch.testing.assert_close(loss, drawn / (5 * h * (h + 1) / 2))
+    assert set(agent.refine_steps(1000).tolist()) == set(range(1, h))  # every refined step, and only those
     # The critics' inputs read z_t at step t and the next interaction's z after the last step.
     x, x_next = agent.transition_inputs(w, zs.detach(), z_next)
     latent = slice(2 + 1, 2 + 1 + agent.config.latent_dim)  # after (x, y) and t / H

@@ -104,8 +104,13 @@ class Reference:
             trajectory = torch.cat([w.next_obs.reshape(b, -1), w.actions.reshape(b, -1)], dim=-1)
             if cfg.refine_latent:  # z_t from the first t steps must predict the rewards of steps t .. H - 1
                 z = self.refine(z, w)
-                errors = [((self.decoder(trajectory, z[:, t]) - rewards)[:, t:]) ** 2 for t in range(h)]
-                loss = sum(e.sum() for e in errors) / sum(e.numel() for e in errors)
+                # each window scores z_0 and one refined z_t of a step drawn in 1 .. H - 1, weighted by H - 1
+                drawn = torch.randint(1, h, (b,), generator=self.torch_rng)
+                loss = ((self.decoder(trajectory, z[:, 0]) - rewards) ** 2).sum()
+                for i, t in enumerate(drawn.tolist()):
+                    error = (self.decoder(trajectory[i:i + 1], z[i:i + 1, t]) - rewards[i:i + 1]) ** 2
+                    loss = loss + (h - 1) * error[:, t:].sum()
+                loss = loss / (b * h * (h + 1) / 2)
             else:
                 loss = F.mse_loss(self.decoder(trajectory, z), rewards)
             self.latent_opt.zero_grad()

@@ -388,24 +388,39 @@ class Agent:
         b = next_obs.shape[0]
         return torch.cat([next_obs.reshape(b, -1), actions.reshape(b, -1)], dim=-1)
 
-    def latent_loss(self, window: torch.Tensor, next_obs: torch.Tensor, actions: torch.Tensor,
-                    rewards: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def latent_loss(self, window: torch.Tensor, next_obs: torch.Tensor, actions: torch.Tensor, rewards: torch.Tensor,
+                    refine_at: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Equation 1: the decoder's squared error on an interaction's (scaled) rewards under z^n.
 
         Returns the loss, z^n and z^{n+1} (the latter without a graph: a bootstrap target). With
         ``refine_latent``, z^n is per step, (B, H, latent): z_t refined from the interaction's first t
-        steps, and the loss is the error of each z_t on the rewards of steps t .. H - 1."""
+        steps, and z_t's error counts on the rewards of steps t .. H - 1. The loss then scores z_0 and,
+        of each window b, one refined z_t with t = ``refine_at[b]`` (in 1 .. H - 1, drawn uniformly by the
+        caller), weighted by H - 1: its mean over the draws is the error of every z_t on every reward
+        still to come, at 2 of the H decoder passes that takes."""
         z, z_next = self.encoder.pair(window)  # z^n, and z^{n+1} (no gradient: a target)
         xi = self.decoder_input(next_obs, actions)
         if not self.config.refine_latent:
             return F.mse_loss(self.decoder(xi, z), rewards), z, z_next
+        if refine_at is None:
+            raise ValueError("refine_latent's loss needs refine_at, the refined step scored in each window")
         b, h = xi.shape[0], self.horizon
         prefixes = window[:, -1].unsqueeze(1) * self._prefix_mask[1:]  # interaction n's first 1 .. H - 1 steps
         later = self.encoder.refined(z.unsqueeze(1).expand(b, h - 1, z.shape[-1]), prefixes,
                                      self._time[:, 1:].expand(b, h - 1, 1))
         zs = torch.cat([z.unsqueeze(1), later], dim=1)  # (B, H, latent): z_0 = z
-        errors = (self.decoder(xi.unsqueeze(1).expand(b, h, xi.shape[-1]), zs) - rewards.unsqueeze(1)).square()
-        return (errors * self._future_mask).sum() / (b * self._future_mask.sum()), zs, z_next
+        z_t = zs.take_along_dim(refine_at.view(b, 1, 1), dim=1)  # (B, 1, latent)
+        scored = torch.cat([z.unsqueeze(1), z_t], dim=1)  # (B, 2, latent): z_0 and the drawn z_t
+        errors = (self.decoder(xi.unsqueeze(1).expand(b, 2, xi.shape[-1]), scored) - rewards.unsqueeze(1)).square()
+        weights = torch.stack([torch.ones_like(errors[:, 0]), self._future_mask[refine_at] * (h - 1)], dim=1)
+        return (errors * weights).sum() / (b * self._future_mask.sum()), zs, z_next
+
+    def refine_steps(self, windows: int) -> torch.Tensor | None:
+        """The refined step that :meth:`latent_loss` scores in each of ``windows`` windows, uniform in
+        1 .. H - 1 (from the agent's torch stream); None without ``refine_latent``."""
+        if not self.config.refine_latent:
+            return None
+        return torch.randint(1, self.horizon, (windows,), generator=self.torch_rng).to(self.device)
 
     def latent_update(self, w: Windows) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """One Adam step of Equation 1 on the encoder and decoder from windows ``w``.
@@ -414,7 +429,8 @@ class Agent:
         """
         dev = self.device
         latent_loss, z, z_next = self.latent_loss(w.window.to(dev), w.next_obs.to(dev), w.actions.to(dev),
-                                                  w.rewards.to(dev) * self.config.reward_scale)
+                                                  w.rewards.to(dev) * self.config.reward_scale,
+                                                  self.refine_steps(len(w.window)))
         self.latent_opt.zero_grad(set_to_none=True)
         latent_loss.backward()
         self.latent_opt.step()

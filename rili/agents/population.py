@@ -217,8 +217,9 @@ class Population:
 
         # 1. The latent strategy of interaction n and of n + 1 (Equation 1 trains E and D).
         if cfg.latent == "learned":
+            refine_at = (torch.stack([m.refine_steps(b) for m in members]),) if cfg.refine_latent else ()
             latent_loss, z, z_next = self._per_member(lead.latent_loss)(p, w["window"], w["next_obs"],
-                                                                        w["actions"], rewards)
+                                                                        w["actions"], rewards, *refine_at)
             optimiser = self.optimisers["latent_opt"]
             optimiser.zero_grad(set_to_none=True)
             latent_loss.sum().backward()  # members are independent: each slice gets its own gradient
