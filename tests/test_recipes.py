@@ -336,6 +336,12 @@ def test_algorithms_without_an_encoder_run_with_refine_latent_set():
         assert agent.encoder is None and agent.updates_done > 0
 
 
+def test_a_latent_is_refined_only_where_an_interaction_has_steps_after_its_first():
+    tower = Agent("tower", "rili", refine_latent=True, **TINY).learn(TINY["warmup"] + 2, progress=False)
+    assert tower.horizon == 1 and not tower.refines and tower.encoder.refine is None and tower.updates_done > 0
+    assert Agent("circle", "rili", refine_latent=True, **TINY).refines
+
+
 @pytest.mark.parametrize("per_step_decoder", [False, True])
 def test_each_refined_latent_is_trained_on_the_rewards_still_to_come(per_step_decoder):
     agent = Agent("circle", "rili", refine_latent=True, per_step_decoder=per_step_decoder, **TINY)

@@ -110,6 +110,8 @@ class Agent:
         self.latent_size = {"none": 0, "oracle": env.strategy_dim, "learned": cfg.latent_dim}[cfg.latent]
         # state, time within the interaction, latent (and the previous step's reward)
         policy_in = self.obs_dim + 1 + self.latent_size + int(cfg.reward_feedback)
+        # z refined within the interaction (refine_latent), where it has steps after its first
+        self.refines = cfg.latent == "learned" and cfg.refine_latent and self.horizon > 1
 
         dev = self.device
         with torch.random.fork_rng(devices=[]):  # seeded initialisation, global RNG untouched
@@ -125,7 +127,7 @@ class Agent:
                 # An interaction of one step (Tower) is its own step: the step-wise forms would only add a layer.
                 stepwise = self.horizon > 1
                 self.encoder = Encoder(self.buffer.feature_dim, cfg.latent_dim, cfg.encoder_hidden,
-                                       refine=cfg.refine_latent,
+                                       refine=self.refines,
                                        steps=(self.horizon, self.obs_dim, self.act_dim)
                                        if cfg.encoder_per_step and stepwise else None).to(dev)
                 self.decoder = Decoder(self.horizon * (self.obs_dim + self.act_dim), cfg.latent_dim, self.horizon,
@@ -400,7 +402,7 @@ class Agent:
         still to come, at 2 of the H decoder passes that takes."""
         z, z_next = self.encoder.pair(window)  # z^n, and z^{n+1} (no gradient: a target)
         xi = self.decoder_input(next_obs, actions)
-        if not self.config.refine_latent:
+        if not self.refines:
             return F.mse_loss(self.decoder(xi, z), rewards), z, z_next
         if refine_at is None:
             raise ValueError("refine_latent's loss needs refine_at, the refined step scored in each window")
@@ -417,8 +419,8 @@ class Agent:
 
     def refine_steps(self, windows: int) -> torch.Tensor | None:
         """The refined step that :meth:`latent_loss` scores in each of ``windows`` windows, uniform in
-        1 .. H - 1 (from the agent's torch stream); None without ``refine_latent``."""
-        if not self.config.refine_latent:
+        1 .. H - 1 (from the agent's torch stream); None where z is not refined."""
+        if not self.refines:
             return None
         return torch.randint(1, self.horizon, (windows,), generator=self.torch_rng).to(self.device)
 

@@ -217,7 +217,7 @@ class Population:
 
         # 1. The latent strategy of interaction n and of n + 1 (Equation 1 trains E and D).
         if cfg.latent == "learned":
-            refine_at = (torch.stack([m.refine_steps(b) for m in members]),) if cfg.refine_latent else ()
+            refine_at = (torch.stack([m.refine_steps(b) for m in members]),) if lead.refines else ()
             latent_loss, z, z_next = self._per_member(lead.latent_loss)(p, w["window"], w["next_obs"],
                                                                         w["actions"], rewards, *refine_at)
             optimiser = self.optimisers["latent_opt"]
