@@ -109,12 +109,15 @@ def test_a_step_embedding_is_the_mean_of_one_network_over_the_interactions_steps
 
 def test_the_default_recipe_learns_the_latent_step_by_step_only_where_an_interaction_has_steps():
     circle, tower = Agent("circle", "rili"), Agent("tower", "rili")
-    assert circle.config.encoder_per_step and circle.config.per_step_decoder
+    assert circle.config.encoder_per_step and circle.config.per_step_decoder and circle.config.refine_latent
     assert isinstance(circle.encoder.embed, StepEmbedding) and circle.decoder.per_step
+    assert circle.refines and circle.encoder.refine is not None  # z_t refined from the interaction's steps so far
     # Tower's interaction is one step: the encoder and decoder of the whole interaction, as before the option.
-    assert tower.horizon == 1 and tower.config.encoder_per_step
+    assert tower.horizon == 1 and tower.config.encoder_per_step and tower.config.refine_latent
     assert not isinstance(tower.encoder.embed, StepEmbedding) and not tower.decoder.per_step
-    assert not isinstance(Agent("circle", "rili", recipe="paper").encoder.embed, StepEmbedding)
+    assert not tower.refines and tower.encoder.refine is None
+    paper = Agent("circle", "rili", recipe="paper")
+    assert not isinstance(paper.encoder.embed, StepEmbedding) and paper.encoder.refine is None
 
 
 def test_decoder_given_the_true_strategy_fits_the_rewards():

@@ -244,7 +244,7 @@ def test_latent_weight_decay_uses_adamw():
 
 
 def test_a_slow_policy_encoder_follows_the_encoder_and_is_checkpointed(tmp_path):
-    agent = Agent("circle", "rili", policy_encoder_tau=0.1, **TINY)
+    agent = Agent("circle", "rili", policy_encoder_tau=0.1, refine_latent=False, **TINY)
     assert agent.policy_encoder is not agent.encoder
     before = [p.detach().clone() for p in agent.policy_encoder.parameters()]
     agent.learn(TINY["warmup"], progress=False)

@@ -102,7 +102,7 @@ class Reference:
             z = self.encode(w.history)
             z_next = self.encode(w.next_history)
             trajectory = torch.cat([w.next_obs.reshape(b, -1), w.actions.reshape(b, -1)], dim=-1)
-            if cfg.refine_latent:  # z_t from the first t steps must predict the rewards of steps t .. H - 1
+            if agent.refines:  # z_t from the first t steps must predict the rewards of steps t .. H - 1
                 z = self.refine(z, w)
                 # each window scores z_0 and one refined z_t of a step drawn in 1 .. H - 1, weighted by H - 1
                 drawn = torch.randint(1, h, (b,), generator=self.torch_rng)
@@ -208,16 +208,17 @@ class Reference:
 
 
 VARIANTS = {"paper": dict(recipe="paper"), "default": dict(recipe="default"),
-            "refined": dict(recipe="default", refine_latent=True),
             "every-option": dict(recipe="paper", reward_feedback=True, n_step=4, critic_layer_norm=True,
                                  per_step_decoder=True, encoder_per_step=True, entropy_target="normalized",
-                                 interaction_discount=0.5)}
+                                 interaction_discount=0.5),
+            "unrefined": dict(recipe="default", refine_latent=False)}
 
 
-# Every algorithm and variant on Circle; and Driving, whose state shows the partner car (hidden from the decoder and
-# from the refinement under default).
-CASES = [("circle", algorithm, variant) for variant in VARIANTS for algorithm in ("rili", "sac", "oracle", "sili")]
-CASES.append(("driving", "rili", "refined"))
+# Every algorithm and variant on Circle (a latent unrefined concerns RILI alone); and Driving, whose state shows the
+# partner car (hidden from the decoder and from the refinement under default).
+CASES = [("circle", algorithm, variant) for variant in ("paper", "default", "every-option")
+         for algorithm in ("rili", "sac", "oracle", "sili")]
+CASES += [("circle", "rili", "unrefined"), ("driving", "rili", "default")]
 
 
 @pytest.mark.parametrize("env,algorithm,variant", CASES)

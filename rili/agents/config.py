@@ -193,6 +193,9 @@ RECIPES: dict[str, dict[str, Any]] = {
         # (both are the interaction as a whole where H = 1)
         "encoder_per_step": True,
         "per_step_decoder": True,
+        # the policy and critics read z_t, refined from the interaction's steps so far: the rewards already seen
+        # tell where the partner is (where H = 1 there is nothing to refine)
+        "refine_latent": True,
     },
 }
 DEFAULT_RECIPE = "default"
