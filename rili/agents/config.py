@@ -68,8 +68,10 @@ class AgentConfig:
         refine_latent: z is refined at every step of an interaction from the steps so far, z_t = z +
             U(z, the interaction's first t steps) (U: :class:`~rili.agents.networks.Encoder`'s ``refine``),
             and U learns it as the encoder does, from the decoder: z_t must predict the rewards of the
-            interaction's steps t .. H - 1. The rewards so far reveal where the partner is, and the policy
-            and critics read z_t, a belief that sharpens within the interaction. False: z for all H steps.
+            interaction's steps t .. H - 1 (each update scores one z_t per window, t drawn at random:
+            :meth:`~rili.agents.agent.Agent.latent_loss`). The rewards so far reveal where the partner is, and
+            the policy and critics read z_t, a belief that sharpens within the interaction; where H > 1.
+            False: z for all H steps.
         encoder_per_step: each interaction enters the encoder's GRU as the mean over its steps of one
             small MLP of a step (its state, action, reward and t / H; :class:`~rili.agents.networks.StepEmbedding`)
             instead of one MLP of the whole flattened interaction (the paper's); where H > 1.
