@@ -44,7 +44,8 @@ def test_rili_influences_changing_partners_better_than_sac_on_circle():
 def test_the_default_recipe_learns_faster_than_the_papers():
     """RILI, 1 000 interactions each (seed 0): the mean training cost of the last 250 interactions
     (measured: default 497, paper 717; seed 1: 356 and 790; before the default's wider encoder and decoder
-    533 and 551; with the latent learned step by step, on an Intel Xeon: 589 and 764). The evaluation with the
+    533 and 551; session 12's default, the latent learned step by step, on an Intel Xeon: 589 and 764; session
+    13's, refined within the interaction, passes in CI, its figures not recorded). The evaluation with the
     mean action is still erratic this early for both recipes (706 and 737), so the test reads the training cost."""
     default = np.mean(train("rili", 1000, recipe="default")[1][-250:])
     paper = np.mean(train("rili", 1000, recipe="paper")[1][-250:])
