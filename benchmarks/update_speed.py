@@ -535,11 +535,13 @@ def main(argv=None) -> dict:
         result["loop"] = bench_loop(loop_repeats)
         result["memory"] = {} if args.no_memory else bench_memory(args.threads)
     if args.population:
+        size, many, interactions, training_repeats = (2, 2, 2, 2) if args.quick else (4, 10, 30, 3)
         result["population"] = {
             "updates": bench_population(args.population, args.population_threads, repeats, per_repeat),
-            "training": [bench_population_training(4, 6 if args.quick else 30, min(repeats, 3)),
-                         # the networks of the experiments' quick budget, at the seed count of experiment 1
-                         bench_population_training(10, 6 if args.quick else 30, min(repeats, 3), **QUICK_NETS)]}
+            # 4 members at the paper's sizes, and 10 (experiment 1's seed count) with the quick budget's networks;
+            # --quick, a smoke run: 2 members of each, 2 interactions twice
+            "training": [bench_population_training(size, interactions, training_repeats),
+                         bench_population_training(many, interactions, training_repeats, **QUICK_NETS)]}
         if not args.no_memory:
             proc = subprocess.run([sys.executable, __file__, "--population-memory-child", "8", "--threads", "1",
                                    "--root", ROOT], capture_output=True, text=True, check=True)

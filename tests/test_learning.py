@@ -29,9 +29,17 @@ def evaluate(agent: Agent) -> dict[str, float]:
     return {name: r["mean_cost"] for name, r in agent.evaluate(interactions=60, seed=999).items()}
 
 
-def test_rili_influences_changing_partners_better_than_sac_on_circle():
+@pytest.fixture(scope="module")
+def paper_rili() -> tuple[dict[str, float], list[float]]:
+    """RILI under the paper's recipe, 600 interactions (seed 0): its evaluation and its training costs,
+    shared by the tests below (one training instead of two)."""
+    agent, costs = train("rili", 600)
+    return evaluate(agent), costs
+
+
+def test_rili_influences_changing_partners_better_than_sac_on_circle(paper_rili):
     """The paper's recipe, 600 interactions each (seed 0): RILI finds the partners, SAC cannot."""
-    rili, sac = evaluate(train("rili", 600)[0]), evaluate(train("sac", 600)[0])
+    rili, sac = paper_rili[0], evaluate(train("sac", 600)[0])
     print("rili", rili, "sac", sac)
     assert np.mean(list(rili.values())) < np.mean(list(sac.values())) - 150
     # SAC, blind to where the partner is, stays near the cost of never moving.
@@ -41,14 +49,16 @@ def test_rili_influences_changing_partners_better_than_sac_on_circle():
     assert rili["dynamics1"] < 0.9 * sac["dynamics1"] and rili["dynamics2"] < 0.9 * sac["dynamics2"]
 
 
-def test_the_default_recipe_learns_faster_than_the_papers():
-    """RILI, 1 000 interactions each (seed 0): the mean training cost of the last 250 interactions
-    (measured: default 497, paper 717; seed 1: 356 and 790; before the default's wider encoder and decoder
-    533 and 551; session 12's default, the latent learned step by step, on an Intel Xeon: 589 and 764; session
-    13's, refined within the interaction, passes in CI, its figures not recorded). The evaluation with the
-    mean action is still erratic this early for both recipes (706 and 737), so the test reads the training cost."""
-    default = np.mean(train("rili", 1000, recipe="default")[1][-250:])
-    paper = np.mean(train("rili", 1000, recipe="paper")[1][-250:])
-    print("training cost, last 250 interactions: default", default, "paper", paper)
+def test_the_default_recipe_learns_faster_than_the_papers(paper_rili):
+    """RILI, 600 interactions each (seed 0): the mean training cost of the last 250 interactions, and the
+    evaluation. Measured under session 13's `default` (the latent refined within the interaction) on an AMD
+    EPYC: training 538 against the paper's 788, evaluation 425 against 761 (per partner 617 / 222 / 436
+    against 833 / 775 / 675). At 1 000 interactions under session 12's `default`, on an Intel Xeon: training
+    589 against 764."""
+    agent, costs = train("rili", 600, recipe="default")
+    default, paper = np.mean(costs[-250:]), np.mean(paper_rili[1][-250:])
+    evaluation = evaluate(agent)
+    print("training cost, last 250 interactions: default", default, "paper", paper, "evaluation", evaluation)
     assert default < paper - 100
     assert default < 0.6 * STAND_STILL_COST
+    assert np.mean(list(evaluation.values())) < np.mean(list(paper_rili[0].values()))
