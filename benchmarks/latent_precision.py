@@ -25,8 +25,9 @@ from rili.agents.diagnostics import probe_r2
 from rili.commands.train import overrides
 
 
-def filled(env: str, recipe: str, seed: int, settings: dict) -> Agent:
-    agent = Agent(env, "rili", seed=seed, recipe=recipe, warmup=10**9, buffer_size=5000, threads=1, **settings)
+def filled(env: str, recipe: str, seed: int, settings: dict, env_kwargs: dict) -> Agent:
+    agent = Agent(env, "rili", seed=seed, recipe=recipe, warmup=10**9, buffer_size=5000, threads=1,
+                  env_kwargs=env_kwargs, **settings)
     agent.learn(3000, progress=False)  # warmup throughout: random actions, no update
     return agent
 
@@ -41,11 +42,14 @@ def main() -> None:
     parser.add_argument("--recipe", default="paper", help="the recipe the --set changes go on top of")
     parser.add_argument("--updates", type=int, default=6000)
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--env-set", nargs="*", default=[], metavar="KEY=VALUE",
+                        help="environment arguments, e.g. observe_tower=true")
     args = parser.parse_args()
     torch.set_num_threads(1)
     started = time.perf_counter()
-    settings = overrides(args.set)
-    agent, held = filled(args.env, args.recipe, 0, settings), filled(args.env, args.recipe, 1, settings).buffer
+    settings, env_kwargs = overrides(args.set), overrides(args.env_set)
+    agent = filled(args.env, args.recipe, 0, settings, env_kwargs)
+    held = filled(args.env, args.recipe, 1, settings, env_kwargs).buffer
     w_held = held.sample(1000, agent.config.history, np.random.default_rng(5))
     for update in range(1, args.updates + 1):
         _, _, loss = agent.latent_update(agent.buffer.sample(agent.config.batch_size, agent.config.history, agent.rng))

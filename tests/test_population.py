@@ -55,6 +55,16 @@ def test_a_population_of_one_is_the_ordinary_agent_and_options_carry_through():
     assert max_difference(population.members[0], alone) < 1e-4
 
 
+def test_a_population_predicts_the_partner_as_its_members_alone_would():
+    """partner_prediction_weight on Driving (the decoder's second output, the partner car) through the batched update."""
+    options = dict(TINY, partner_prediction_weight=0.5)
+    population = Population("driving", "rili", seeds=[1, 2], **options).learn(8, progress=False)
+    for member in population.members:
+        alone = Agent("driving", "rili", seed=member.seed, **options).learn(8, progress=False)
+        assert member.decoder.predicted == 2 and member.updates_done == alone.updates_done > 0
+        assert max_difference(member, alone) < 1e-4
+
+
 def test_the_weights_members_act_with_are_the_ones_the_update_steps():
     population = Population("circle", "sac", seeds=[0, 1], **TINY)
     member = population.members[1]

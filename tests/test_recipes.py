@@ -238,6 +238,38 @@ def test_on_driving_the_decoder_can_be_kept_from_seeing_the_partner_car(tmp_path
     assert Agent.load(tmp_path / "run").decoder.keep is not None
 
 
+@pytest.mark.parametrize("refine", [False, True])
+def test_the_decoder_can_also_predict_the_partners_next_states(refine):
+    """partner_prediction_weight: Driving's decoder predicts each next state's partner car (x, y) besides its reward,
+    and the latent loss adds that squared error at the weight, step for step (here against the loss computed by
+    hand from the decoder's two outputs)."""
+    agent = Agent("driving", "rili", partner_prediction_weight=0.5, refine_latent=refine, **TINY)
+    assert agent.decoder.predicted == 2 and agent.refines == refine
+    agent.learn(TINY["warmup"], progress=False)
+    w = agent.buffer.sample(6, agent.config.history, agent.rng)
+    rewards = w.rewards * agent.config.reward_scale
+    refine_at = torch.full((6,), 3) if refine else None
+    loss, z, _ = agent.latent_loss(w.window, w.next_obs, w.actions, rewards, refine_at)
+    xi = agent.decoder_input(w.next_obs, w.actions)
+    z0 = z[:, 0] if refine else z
+    predicted_rewards, predicted_partner = agent.decoder.predict(xi, z0)
+    assert predicted_partner.shape == (6, agent.horizon, 2)
+    torch.testing.assert_close(predicted_rewards, agent.decoder(xi, z0))  # forward is the reward part
+    step_error = (predicted_rewards - rewards) ** 2 + 0.5 * ((predicted_partner - w.next_obs[..., 2:4]) ** 2).mean(-1)
+    if not refine:
+        torch.testing.assert_close(loss, step_error.mean())
+    else:  # z_0 on every step, and z_3 on steps 3 .. H - 1 weighted by H - 1
+        h = agent.horizon
+        r3, p3 = agent.decoder.predict(xi, z[:, 3])
+        later = (r3 - rewards) ** 2 + 0.5 * ((p3 - w.next_obs[..., 2:4]) ** 2).mean(-1)
+        expected = (step_error.sum() + (h - 1) * later[:, 3:].sum()) / (6 * h * (h + 1) / 2)
+        torch.testing.assert_close(loss, expected)
+    # where the environment shows no partner there is nothing more to predict; the decoder must not see what it predicts
+    assert Agent("circle", "rili", partner_prediction_weight=0.5, **TINY).decoder.predicted == 0
+    with pytest.raises(ValueError, match="decoder_sees_partner=false"):
+        Agent("driving", "rili", recipe="paper", partner_prediction_weight=0.5, **TINY)
+
+
 def test_latent_weight_decay_uses_adamw():
     assert isinstance(Agent("circle", "rili", latent_weight_decay=0.01, **TINY).latent_opt, torch.optim.AdamW)
     assert type(Agent("circle", "rili", recipe="paper", **TINY).latent_opt) is torch.optim.Adam

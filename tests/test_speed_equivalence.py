@@ -81,6 +81,16 @@ class Reference:
             zs.append(z + self.encoder.refine(torch.cat([z, prefix, torch.full((b, 1), t / h)], dim=-1)))
         return torch.stack(zs, 1)
 
+    def step_errors(self, trajectory, z, rewards, next_obs):
+        """The decoder's squared error at each step: its reward's, plus (partner_prediction_weight) the weighted
+        mean of its errors on the partner's entries of the next state."""
+        predicted_rewards, predicted_partner = self.decoder.predict(trajectory, z)
+        errors = (predicted_rewards - rewards) ** 2
+        if self.decoder.predicted:
+            partner = next_obs[..., list(self.agent.env.partner_obs)]
+            errors = errors + self.cfg.partner_prediction_weight * ((predicted_partner - partner) ** 2).mean(-1)
+        return errors
+
     def sample(self, x):
         mean, log_std = self.actor.trunk(x).chunk(2, dim=-1)  # the plain MLP, nn.Linear layers
         log_std = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
@@ -106,13 +116,13 @@ class Reference:
                 z = self.refine(z, w)
                 # each window scores z_0 and one refined z_t of a step drawn in 1 .. H - 1, weighted by H - 1
                 drawn = torch.randint(1, h, (b,), generator=self.torch_rng)
-                loss = ((self.decoder(trajectory, z[:, 0]) - rewards) ** 2).sum()
+                loss = self.step_errors(trajectory, z[:, 0], rewards, w.next_obs).sum()
                 for i, t in enumerate(drawn.tolist()):
-                    error = (self.decoder(trajectory[i:i + 1], z[i:i + 1, t]) - rewards[i:i + 1]) ** 2
+                    error = self.step_errors(trajectory[i:i + 1], z[i:i + 1, t], rewards[i:i + 1], w.next_obs[i:i + 1])
                     loss = loss + (h - 1) * error[:, t:].sum()
                 loss = loss / (b * h * (h + 1) / 2)
             else:
-                loss = F.mse_loss(self.decoder(trajectory, z), rewards)
+                loss = self.step_errors(trajectory, z, rewards, w.next_obs).mean()
             self.latent_opt.zero_grad()
             loss.backward()
             self.latent_opt.step()
@@ -211,14 +221,15 @@ VARIANTS = {"paper": dict(recipe="paper"), "default": dict(recipe="default"),
             "every-option": dict(recipe="paper", reward_feedback=True, n_step=4, critic_layer_norm=True,
                                  per_step_decoder=True, encoder_per_step=True, entropy_target="normalized",
                                  interaction_discount=0.5),
-            "unrefined": dict(recipe="default", refine_latent=False)}
+            "unrefined": dict(recipe="default", refine_latent=False),
+            "partner-predicted": dict(recipe="default", partner_prediction_weight=0.5)}
 
 
 # Every algorithm and variant on Circle (a latent unrefined concerns RILI alone); and Driving, whose state shows the
-# partner car (hidden from the decoder and from the refinement under default).
+# partner car (hidden from the decoder and from the refinement under default; predicted by the decoder where asked).
 CASES = [("circle", algorithm, variant) for variant in ("paper", "default", "every-option")
          for algorithm in ("rili", "sac", "oracle", "sili")]
-CASES += [("circle", "rili", "unrefined"), ("driving", "rili", "default")]
+CASES += [("circle", "rili", "unrefined"), ("driving", "rili", "default"), ("driving", "rili", "partner-predicted")]
 
 
 @pytest.mark.parametrize("env,algorithm,variant", CASES)

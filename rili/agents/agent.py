@@ -133,7 +133,9 @@ class Agent:
                 self.decoder = Decoder(self.horizon * (self.obs_dim + self.act_dim), cfg.latent_dim, self.horizon,
                                        cfg.decoder_hidden, per_step=cfg.per_step_decoder and stepwise,
                                        obs_dim=self.obs_dim,
-                                       hidden_obs=() if cfg.decoder_sees_partner else env.partner_obs).to(dev)
+                                       hidden_obs=() if cfg.decoder_sees_partner else env.partner_obs,
+                                       predicted_obs=env.partner_obs if cfg.partner_prediction_weight > 0 else ()
+                                       ).to(dev)
         # The encoder whose z the policy and critics read: the encoder itself (the paper), or a
         # slowly moving copy of it, so that the policy's input does not drift under it.
         self.policy_encoder: Encoder | None = self.encoder
@@ -173,6 +175,8 @@ class Agent:
             partner = [t * self.obs_dim + i for t in range(h) for i in env.partner_obs]
             self._prefix_mask[:, partner] = 0.0
         self._future_mask = (steps.view(1, -1) >= steps.view(-1, 1)).float()  # (H, H): [t, j] = j >= t
+        # partner_prediction_weight: the state entries the decoder also predicts (the partner's)
+        self._predicted_obs = torch.tensor(env.partner_obs, dtype=torch.long, device=dev)
         self.interactions_done = 0
         self.updates_done = 0
         self._update_credit = 0.0
@@ -399,11 +403,17 @@ class Agent:
         steps, and z_t's error counts on the rewards of steps t .. H - 1. The loss then scores z_0 and,
         of each window b, one refined z_t with t = ``refine_at[b]`` (in 1 .. H - 1, drawn uniformly by the
         caller), weighted by H - 1: its mean over the draws is the error of every z_t on every reward
-        still to come, at 2 of the H decoder passes that takes."""
+        still to come, at 2 of the H decoder passes that takes. With ``partner_prediction_weight``, each
+        step's error also counts, at that weight, the decoder's on the partner's entries of its next state."""
         z, z_next = self.encoder.pair(window)  # z^n, and z^{n+1} (no gradient: a target)
         xi = self.decoder_input(next_obs, actions)
+        weight = self.config.partner_prediction_weight  # the partner's next states as targets too, where > 0
         if not self.refines:
-            return F.mse_loss(self.decoder(xi, z), rewards), z, z_next
+            if not self.decoder.predicted:
+                return F.mse_loss(self.decoder(xi, z), rewards), z, z_next
+            predicted_rewards, predicted_obs = self.decoder.predict(xi, z)
+            partner = next_obs.index_select(-1, self._predicted_obs)  # (B, H, partner entries)
+            return (F.mse_loss(predicted_rewards, rewards) + weight * F.mse_loss(predicted_obs, partner)), z, z_next
         if refine_at is None:
             raise ValueError("refine_latent's loss needs refine_at, the refined step scored in each window")
         b, h = xi.shape[0], self.horizon
@@ -413,7 +423,11 @@ class Agent:
         zs = torch.cat([z.unsqueeze(1), later], dim=1)  # (B, H, latent): z_0 = z
         z_t = zs.take_along_dim(refine_at.view(b, 1, 1), dim=1)  # (B, 1, latent)
         scored = torch.cat([z.unsqueeze(1), z_t], dim=1)  # (B, 2, latent): z_0 and the drawn z_t
-        errors = (self.decoder(xi.unsqueeze(1).expand(b, 2, xi.shape[-1]), scored) - rewards.unsqueeze(1)).square()
+        predicted_rewards, predicted_obs = self.decoder.predict(xi.unsqueeze(1).expand(b, 2, xi.shape[-1]), scored)
+        errors = (predicted_rewards - rewards.unsqueeze(1)).square()  # (B, 2, H)
+        if self.decoder.predicted:  # each step's error: its reward's plus the weighted mean of its partner entries'
+            partner = next_obs.index_select(-1, self._predicted_obs).unsqueeze(1)  # (B, 1, H, partner entries)
+            errors = errors + weight * (predicted_obs - partner).square().mean(-1)
         weights = torch.stack([torch.ones_like(errors[:, 0]), self._future_mask[refine_at] * (h - 1)], dim=1)
         return (errors * weights).sum() / (b * self._future_mask.sum()), zs, z_next
 

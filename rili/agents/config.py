@@ -79,6 +79,11 @@ class AgentConfig:
             that show the partner (the environment's ``partner_obs``; Driving: the partner car) are
             zeroed in its input (and in the steps that ``refine_latent``'s U reads), so that what the
             partner does has to come from z.
+        partner_prediction_weight: where positive, the decoder also predicts the partner's entries of each
+            next state (the environment's ``partner_obs``: Driving's partner car, Tower's built tower where it
+            is observed) from z and the rest of the step, and its squared error, times this weight, joins
+            Equation 1's: what the partner did is then something z must carry, not only the reward it led to.
+            Needs ``decoder_sees_partner=False`` (the decoder would predict its own input). 0: the paper's.
         reward_scale: rewards are multiplied by this before entering the losses (Circle's are ~ -100).
         warmup: interactions of uniformly random actions before updates start.
         updates_per_step: gradient updates per environment step (1, as in the paper).
@@ -115,6 +120,7 @@ class AgentConfig:
     refine_latent: bool = False
     encoder_per_step: bool = False
     decoder_sees_partner: bool = True
+    partner_prediction_weight: float = 0.0
     reward_scale: float = 0.01
     warmup: int = 20
     updates_per_step: float = 1.0
@@ -146,6 +152,10 @@ class AgentConfig:
             (not (self.refine_latent and self.policy_encoder_tau is not None),
              "refine_latent and policy_encoder_tau do not combine: "
              "set refine_latent=false or policy_encoder_tau=null"),
+            (self.partner_prediction_weight >= 0,
+             f"partner_prediction_weight must be >= 0, got {self.partner_prediction_weight}"),
+            (not (self.partner_prediction_weight > 0 and self.decoder_sees_partner),
+             "partner_prediction_weight > 0 needs decoder_sees_partner=false (the decoder would predict its input)"),
             (self.latent_weight_decay >= 0, f"latent_weight_decay must be >= 0, got {self.latent_weight_decay}"),
             (self.reward_scale > 0, f"reward_scale must be positive, got {self.reward_scale}"),
             (self.warmup >= 0, f"warmup must be >= 0, got {self.warmup}"),

@@ -132,12 +132,17 @@ class Decoder(nn.Module):
     environment are per-step functions of the state, the action and the partner's strategy, and
     a decoder that sees the whole trajectory can memorise a replay buffer's rewards instead of
     reading them from z (measured: training error 0.03, held-out 0.12, on 3 000 interactions).
+
+    With ``predicted_obs`` (state entries, e.g. the partner's), the same network also predicts those
+    entries of each next state, :meth:`predict`: what the partner did, which z must then carry.
     """
 
     def __init__(self, trajectory_dim: int, latent_dim: int, horizon: int, hidden: int = 64,
-                 per_step: bool = False, obs_dim: int | None = None, hidden_obs: Sequence[int] = ()) -> None:
+                 per_step: bool = False, obs_dim: int | None = None, hidden_obs: Sequence[int] = (),
+                 predicted_obs: Sequence[int] = ()) -> None:
         super().__init__()
         self.horizon, self.per_step = horizon, per_step
+        self.predicted = len(predicted_obs)  # state entries predicted per step, besides the reward
         # hidden_obs: state entries zeroed in every step of xi (the partner's, which z must carry instead).
         keep = None
         if hidden_obs:
@@ -151,22 +156,30 @@ class Decoder(nn.Module):
             if obs_dim is None:
                 raise ValueError("a per-step decoder needs obs_dim")
             self.obs_dim, self.act_dim = obs_dim, trajectory_dim // horizon - obs_dim
-            self.net = mlp(self.obs_dim + self.act_dim + 1 + latent_dim, hidden, 1)
+            self.net = mlp(self.obs_dim + self.act_dim + 1 + latent_dim, hidden, 1 + self.predicted)
             self.register_buffer("time", torch.arange(horizon, dtype=torch.float32).view(1, horizon, 1) / horizon)
         else:
-            self.net = mlp(trajectory_dim + latent_dim, hidden, horizon)
+            self.net = mlp(trajectory_dim + latent_dim, hidden, horizon * (1 + self.predicted))
 
     def forward(self, trajectory: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """The H rewards, (..., H), of trajectories (..., H * (obs + act)) under z (..., latent)."""
+        return self.predict(trajectory, z)[0]
+
+    def predict(self, trajectory: torch.Tensor, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The H rewards (..., H) and the predicted state entries of each next state (..., H, predicted)."""
         if self.keep is not None:
             trajectory = trajectory * self.keep
+        h = self.horizon
         if not self.per_step:
-            return self.net(torch.cat([trajectory, z], dim=-1))
-        h, lead = self.horizon, trajectory.shape[:-1]  # any leading shape: (B,), or (B, H) for one z per step
+            out = self.net(torch.cat([trajectory, z], dim=-1))
+            return out[..., :h], out[..., h:].unflatten(-1, (h, self.predicted))
+        lead = trajectory.shape[:-1]  # any leading shape: (B,), or (B, H) for one z per step
         states, actions = trajectory.split([h * self.obs_dim, h * self.act_dim], dim=-1)
         steps = torch.cat([states.reshape(*lead, h, self.obs_dim), actions.reshape(*lead, h, self.act_dim),
                            self.time.view(h, 1).expand(*lead, h, 1), z.unsqueeze(-2).expand(*lead, h, z.shape[-1])],
                           dim=-1)
-        return self.net(steps).squeeze(-1)
+        out = self.net(steps)
+        return out[..., 0], out[..., 1:]
 
 
 class Actor(nn.Module):
