@@ -240,9 +240,9 @@ def test_on_driving_the_decoder_can_be_kept_from_seeing_the_partner_car(tmp_path
 
 @pytest.mark.parametrize("refine", [False, True])
 def test_the_decoder_can_also_predict_the_partners_next_states(refine):
-    """partner_prediction_weight: Driving's decoder predicts each next state's partner car (x, y) besides its reward,
-    and the latent loss adds that squared error at the weight, step for step (here against the loss computed by
-    hand from the decoder's two outputs)."""
+    """partner_prediction_weight: Driving's decoder predicts each next state's partner car (x, y, scaled from the
+    observation box to [-1, 1]) besides its reward, and the latent loss adds that squared error at the weight, step
+    for step (here against the loss computed by hand from the decoder's two outputs)."""
     agent = Agent("driving", "rili", partner_prediction_weight=0.5, refine_latent=refine, **TINY)
     assert agent.decoder.predicted == 2 and agent.refines == refine
     agent.learn(TINY["warmup"], progress=False)
@@ -255,13 +255,16 @@ def test_the_decoder_can_also_predict_the_partners_next_states(refine):
     predicted_rewards, predicted_partner = agent.decoder.predict(xi, z0)
     assert predicted_partner.shape == (6, agent.horizon, 2)
     torch.testing.assert_close(predicted_rewards, agent.decoder(xi, z0))  # forward is the reward part
-    step_error = (predicted_rewards - rewards) ** 2 + 0.5 * ((predicted_partner - w.next_obs[..., 2:4]) ** 2).mean(-1)
+    # the targets: the partner car's x in [-1.5, 1.5] and y in [7, 17], each scaled to [-1, 1]
+    partner = (w.next_obs[..., 2:4] - torch.tensor([0.0, 12.0])) / torch.tensor([1.5, 5.0])
+    assert partner.abs().max() <= 1
+    step_error = (predicted_rewards - rewards) ** 2 + 0.5 * ((predicted_partner - partner) ** 2).mean(-1)
     if not refine:
         torch.testing.assert_close(loss, step_error.mean())
     else:  # z_0 on every step, and z_3 on steps 3 .. H - 1 weighted by H - 1
         h = agent.horizon
         r3, p3 = agent.decoder.predict(xi, z[:, 3])
-        later = (r3 - rewards) ** 2 + 0.5 * ((p3 - w.next_obs[..., 2:4]) ** 2).mean(-1)
+        later = (r3 - rewards) ** 2 + 0.5 * ((p3 - partner) ** 2).mean(-1)
         expected = (step_error.sum() + (h - 1) * later[:, 3:].sum()) / (6 * h * (h + 1) / 2)
         torch.testing.assert_close(loss, expected)
     # where the environment shows no partner there is nothing more to predict; the decoder must not see what it predicts

@@ -87,7 +87,9 @@ class Reference:
         predicted_rewards, predicted_partner = self.decoder.predict(trajectory, z)
         errors = (predicted_rewards - rewards) ** 2
         if self.decoder.predicted:
-            partner = next_obs[..., list(self.agent.env.partner_obs)]
+            box, entries = self.agent.env.observation_space, list(self.agent.env.partner_obs)
+            low, high = (torch.as_tensor(x[entries]) for x in (box.low, box.high))
+            partner = (next_obs[..., entries] - (high + low) / 2) / ((high - low) / 2)  # scaled to [-1, 1]
             errors = errors + self.cfg.partner_prediction_weight * ((predicted_partner - partner) ** 2).mean(-1)
         return errors
 

@@ -175,8 +175,14 @@ class Agent:
             partner = [t * self.obs_dim + i for t in range(h) for i in env.partner_obs]
             self._prefix_mask[:, partner] = 0.0
         self._future_mask = (steps.view(1, -1) >= steps.view(-1, 1)).float()  # (H, H): [t, j] = j >= t
-        # partner_prediction_weight: the state entries the decoder also predicts (the partner's)
+        # partner_prediction_weight: the state entries the decoder also predicts (the partner's), as targets
+        # scaled from their observation box to [-1, 1] (Driving's partner y spans 7 .. 17: unscaled, its error
+        # would outweigh the rest)
         self._predicted_obs = torch.tensor(env.partner_obs, dtype=torch.long, device=dev)
+        box = env.observation_space
+        low, high = (torch.as_tensor(np.asarray(x, dtype=np.float32)[list(env.partner_obs)], device=dev)
+                     for x in (box.low, box.high))
+        self._predicted_center, self._predicted_scale = (high + low) / 2, (high - low).clamp_min(1e-6) / 2
         self.interactions_done = 0
         self.updates_done = 0
         self._update_credit = 0.0
@@ -412,7 +418,7 @@ class Agent:
             if not self.decoder.predicted:
                 return F.mse_loss(self.decoder(xi, z), rewards), z, z_next
             predicted_rewards, predicted_obs = self.decoder.predict(xi, z)
-            partner = next_obs.index_select(-1, self._predicted_obs)  # (B, H, partner entries)
+            partner = self.predicted_targets(next_obs)  # (B, H, partner entries)
             return (F.mse_loss(predicted_rewards, rewards) + weight * F.mse_loss(predicted_obs, partner)), z, z_next
         if refine_at is None:
             raise ValueError("refine_latent's loss needs refine_at, the refined step scored in each window")
@@ -426,10 +432,15 @@ class Agent:
         predicted_rewards, predicted_obs = self.decoder.predict(xi.unsqueeze(1).expand(b, 2, xi.shape[-1]), scored)
         errors = (predicted_rewards - rewards.unsqueeze(1)).square()  # (B, 2, H)
         if self.decoder.predicted:  # each step's error: its reward's plus the weighted mean of its partner entries'
-            partner = next_obs.index_select(-1, self._predicted_obs).unsqueeze(1)  # (B, 1, H, partner entries)
+            partner = self.predicted_targets(next_obs).unsqueeze(1)  # (B, 1, H, partner entries)
             errors = errors + weight * (predicted_obs - partner).square().mean(-1)
         weights = torch.stack([torch.ones_like(errors[:, 0]), self._future_mask[refine_at] * (h - 1)], dim=1)
         return (errors * weights).sum() / (b * self._future_mask.sum()), zs, z_next
+
+    def predicted_targets(self, next_obs: torch.Tensor) -> torch.Tensor:
+        """The partner's entries of next states (..., H, obs), scaled from the observation box to [-1, 1]:
+        what the decoder predicts besides the rewards (``partner_prediction_weight``)."""
+        return (next_obs.index_select(-1, self._predicted_obs) - self._predicted_center) / self._predicted_scale
 
     def refine_steps(self, windows: int) -> torch.Tensor | None:
         """The refined step that :meth:`latent_loss` scores in each of ``windows`` windows, uniform in
