@@ -118,6 +118,9 @@ def test_the_default_recipe_learns_the_latent_step_by_step_only_where_an_interac
     assert not tower.refines and tower.encoder.refine is None
     paper = Agent("circle", "rili", recipe="paper")
     assert not isinstance(paper.encoder.embed, StepEmbedding) and paper.encoder.refine is None
+    # Driving's decoder also predicts the partner car's two entries of each next state; Circle shows no partner.
+    assert Agent("driving", "rili").decoder.predicted == 2 and circle.decoder.predicted == 0 == tower.decoder.predicted
+    assert Agent("driving", "rili", recipe="paper").decoder.predicted == 0
 
 
 def test_decoder_given_the_true_strategy_fits_the_rewards():

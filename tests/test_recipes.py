@@ -62,9 +62,9 @@ def test_a_checkpoint_from_before_recipes_loads_as_the_papers(tmp_path):
 def test_a_key_added_after_a_save_keeps_the_behaviour_the_model_was_trained_with(tmp_path):
     # A Driving model of the default recipe saved before decoder_sees_partner existed had a decoder
     # that saw the partner car; today's default hides it, so loading must not take the recipe's value.
-    agent = Agent("driving", "rili", **TINY)
+    agent = Agent("driving", "rili", partner_prediction_weight=0.0, **TINY)  # (a later key still, so absent too)
     state = agent.state_dict()
-    del state["config"]["decoder_sees_partner"]
+    del state["config"]["decoder_sees_partner"], state["config"]["partner_prediction_weight"]
     torch.save(state, tmp_path / "old.pt")
     loaded = Agent.load(tmp_path / "old.pt")
     assert loaded.config.recipe == "default" and loaded.config.decoder_sees_partner
@@ -74,7 +74,7 @@ def test_a_key_added_after_a_save_keeps_the_behaviour_the_model_was_trained_with
     run_dir = tmp_path / "recorded"
     run_dir.mkdir()
     record = spec.record()
-    del record["config"]["decoder_sees_partner"]
+    del record["config"]["decoder_sees_partner"], record["config"]["partner_prediction_weight"]
     (run_dir / runs.RUN_FILE).write_text(json.dumps(record))
     assert runs.read_run(run_dir).config["decoder_sees_partner"] is True
     with pytest.raises(ValueError, match="differs in config"):
@@ -269,7 +269,7 @@ def test_the_decoder_can_also_predict_the_partners_next_states(refine):
         torch.testing.assert_close(loss, expected)
     # where the environment shows no partner there is nothing more to predict; the decoder must not see what it predicts
     assert Agent("circle", "rili", partner_prediction_weight=0.5, **TINY).decoder.predicted == 0
-    with pytest.raises(ValueError, match="decoder_sees_partner=false"):
+    with pytest.raises(ValueError, match="set decoder_sees_partner=false or partner_prediction_weight=0"):
         Agent("driving", "rili", recipe="paper", partner_prediction_weight=0.5, **TINY)
 
 
@@ -351,7 +351,8 @@ def test_a_refined_latent_reads_only_the_steps_before_t_and_starts_as_z():
 
 @pytest.mark.parametrize("sees_partner", [False, True])
 def test_a_refined_latent_reads_the_partners_state_only_where_the_decoder_does(sees_partner):
-    agent = Agent("driving", "rili", refine_latent=True, decoder_sees_partner=sees_partner, **TINY)
+    agent = Agent("driving", "rili", refine_latent=True, decoder_sees_partner=sees_partner,
+                  partner_prediction_weight=0.0 if sees_partner else 1.0, **TINY)
     with torch.no_grad():
         for p in agent.encoder.refine.parameters():
             p.normal_()

@@ -223,15 +223,14 @@ VARIANTS = {"paper": dict(recipe="paper"), "default": dict(recipe="default"),
             "every-option": dict(recipe="paper", reward_feedback=True, n_step=4, critic_layer_norm=True,
                                  per_step_decoder=True, encoder_per_step=True, entropy_target="normalized",
                                  interaction_discount=0.5),
-            "unrefined": dict(recipe="default", refine_latent=False),
-            "partner-predicted": dict(recipe="default", partner_prediction_weight=0.5)}
+            "unrefined": dict(recipe="default", refine_latent=False)}
 
 
 # Every algorithm and variant on Circle (a latent unrefined concerns RILI alone); and Driving, whose state shows the
-# partner car (hidden from the decoder and from the refinement under default; predicted by the decoder where asked).
+# partner car (under default hidden from the decoder and from the refinement, and predicted by the decoder).
 CASES = [("circle", algorithm, variant) for variant in ("paper", "default", "every-option")
          for algorithm in ("rili", "sac", "oracle", "sili")]
-CASES += [("circle", "rili", "unrefined"), ("driving", "rili", "default"), ("driving", "rili", "partner-predicted")]
+CASES += [("circle", "rili", "unrefined"), ("driving", "rili", "default")]
 
 
 @pytest.mark.parametrize("env,algorithm,variant", CASES)

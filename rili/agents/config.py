@@ -155,7 +155,8 @@ class AgentConfig:
             (self.partner_prediction_weight >= 0,
              f"partner_prediction_weight must be >= 0, got {self.partner_prediction_weight}"),
             (not (self.partner_prediction_weight > 0 and self.decoder_sees_partner),
-             "partner_prediction_weight > 0 needs decoder_sees_partner=false (the decoder would predict its input)"),
+             "partner_prediction_weight > 0 needs decoder_sees_partner=false (the decoder would predict its own "
+             "input): set decoder_sees_partner=false or partner_prediction_weight=0"),
             (self.latent_weight_decay >= 0, f"latent_weight_decay must be >= 0, got {self.latent_weight_decay}"),
             (self.reward_scale > 0, f"reward_scale must be positive, got {self.reward_scale}"),
             (self.warmup >= 0, f"warmup must be >= 0, got {self.warmup}"),
@@ -208,6 +209,9 @@ RECIPES: dict[str, dict[str, Any]] = {
         # the policy and critics read z_t, refined from the interaction's steps so far: the rewards already seen
         # tell where the partner is (where H = 1 there is nothing to refine)
         "refine_latent": True,
+        # the decoder also predicts the partner's part of each next state (Driving's partner car, whose x from step 6
+        # on is the merge lane), so z must carry what the partner does, not only the reward it led to
+        "partner_prediction_weight": 1.0,
     },
 }
 DEFAULT_RECIPE = "default"
