@@ -56,7 +56,7 @@ def test_a_population_of_one_is_the_ordinary_agent_and_options_carry_through():
 
 
 def test_a_population_predicts_the_partner_as_its_members_alone_would():
-    """partner_prediction_weight on Driving (the decoder's second output, the partner car) through the batched update."""
+    """partner_prediction_weight on Driving (the decoder's second output: the partner car), batched."""
     options = dict(TINY, partner_prediction_weight=0.5)
     population = Population("driving", "rili", seeds=[1, 2], **options).learn(8, progress=False)
     for member in population.members:
