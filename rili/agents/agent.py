@@ -413,13 +413,10 @@ class Agent:
         step's error also counts, at that weight, the decoder's on the partner's entries of its next state."""
         z, z_next = self.encoder.pair(window)  # z^n, and z^{n+1} (no gradient: a target)
         xi = self.decoder_input(next_obs, actions)
-        weight = self.config.partner_prediction_weight  # the partner's next states as targets too, where > 0
         if not self.refines:
             if not self.decoder.predicted:
                 return F.mse_loss(self.decoder(xi, z), rewards), z, z_next
-            predicted_rewards, predicted_obs = self.decoder.predict(xi, z)
-            partner = self.predicted_targets(next_obs)  # (B, H, partner entries)
-            return (F.mse_loss(predicted_rewards, rewards) + weight * F.mse_loss(predicted_obs, partner)), z, z_next
+            return self.step_errors(xi, z, rewards, next_obs).mean(), z, z_next
         if refine_at is None:
             raise ValueError("refine_latent's loss needs refine_at, the refined step scored in each window")
         b, h = xi.shape[0], self.horizon
@@ -429,18 +426,22 @@ class Agent:
         zs = torch.cat([z.unsqueeze(1), later], dim=1)  # (B, H, latent): z_0 = z
         z_t = zs.take_along_dim(refine_at.view(b, 1, 1), dim=1)  # (B, 1, latent)
         scored = torch.cat([z.unsqueeze(1), z_t], dim=1)  # (B, 2, latent): z_0 and the drawn z_t
-        predicted_rewards, predicted_obs = self.decoder.predict(xi.unsqueeze(1).expand(b, 2, xi.shape[-1]), scored)
-        errors = (predicted_rewards - rewards.unsqueeze(1)).square()  # (B, 2, H)
-        if self.decoder.predicted:  # each step's error: its reward's plus the weighted mean of its partner entries'
-            partner = self.predicted_targets(next_obs).unsqueeze(1)  # (B, 1, H, partner entries)
-            errors = errors + weight * (predicted_obs - partner).square().mean(-1)
+        errors = self.step_errors(xi.unsqueeze(1).expand(b, 2, xi.shape[-1]), scored, rewards.unsqueeze(1),
+                                  next_obs.unsqueeze(1))  # (B, 2, H)
         weights = torch.stack([torch.ones_like(errors[:, 0]), self._future_mask[refine_at] * (h - 1)], dim=1)
         return (errors * weights).sum() / (b * self._future_mask.sum()), zs, z_next
 
-    def predicted_targets(self, next_obs: torch.Tensor) -> torch.Tensor:
-        """The partner's entries of next states (..., H, obs), scaled from the observation box to [-1, 1]:
-        what the decoder predicts besides the rewards (``partner_prediction_weight``)."""
-        return (next_obs.index_select(-1, self._predicted_obs) - self._predicted_center) / self._predicted_scale
+    def step_errors(self, xi: torch.Tensor, z: torch.Tensor, rewards: torch.Tensor,
+                    next_obs: torch.Tensor) -> torch.Tensor:
+        """The decoder's squared error at each step (..., H) under z: its reward's, plus, with
+        ``partner_prediction_weight``, that weight times the mean error on the partner's entries of the
+        next state (``next_obs`` (..., H, obs); scaled from the observation box to [-1, 1])."""
+        predicted_rewards, predicted_obs = self.decoder.predict(xi, z)
+        errors = (predicted_rewards - rewards).square()
+        if self.decoder.predicted:
+            partner = (next_obs.index_select(-1, self._predicted_obs) - self._predicted_center) / self._predicted_scale
+            errors = errors + self.config.partner_prediction_weight * (predicted_obs - partner).square().mean(-1)
+        return errors
 
     def refine_steps(self, windows: int) -> torch.Tensor | None:
         """The refined step that :meth:`latent_loss` scores in each of ``windows`` windows, uniform in
