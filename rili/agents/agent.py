@@ -32,7 +32,7 @@ import rili.envs
 from rili.agents.buffer import InteractionBuffer, Windows
 from rili.agents.config import AgentConfig, make_config, saved_config
 from rili.agents.diagnostics import buffer_latent_r2
-from rili.agents.networks import Actor, Decoder, Encoder, TwinCritic
+from rili.agents.networks import Actor, Decoder, Encoder, TwinCritic, TypeBelief
 from rili.envs.core import InteractionRecord, PartnerEnv
 from rili.io import atomic_torch_save
 
@@ -107,7 +107,10 @@ class Agent:
         self.act_dim = env.action_space.shape[0]
         self.action_low = env.action_space.low.astype(np.float64)
         self.action_high = env.action_space.high.astype(np.float64)
-        self.latent_size = {"none": 0, "oracle": env.strategy_dim, "learned": cfg.latent_dim}[cfg.latent]
+        # latent_types: z is a belief over the partner types
+        self.types = cfg.latent_types if cfg.latent == "learned" else 0
+        self.latent_size = {"none": 0, "oracle": env.strategy_dim,
+                            "learned": self.types or cfg.latent_dim}[cfg.latent]
         # state, time within the interaction, latent (and the previous step's reward)
         policy_in = self.obs_dim + 1 + self.latent_size + int(cfg.reward_feedback)
         # z refined within the interaction (refine_latent), where it has steps after its first
@@ -123,7 +126,20 @@ class Agent:
                                             env.strategy_dim, cfg.reward_scale)
             self.encoder: Encoder | None = None
             self.decoder: Decoder | None = None
-            if cfg.latent == "learned":
+            if self.types:
+                if self.refines:
+                    raise ValueError("latent_types does not combine with refine_latent where an interaction has "
+                                     "several steps: set refine_latent=false or latent_types=0")
+                if cfg.partner_prediction_weight > 0 and env.partner_obs:
+                    raise ValueError("latent_types does not combine with partner_prediction_weight where the state "
+                                     "shows the partner: set partner_prediction_weight=0 or latent_types=0")
+                self.decoder = Decoder(self.horizon * (self.obs_dim + self.act_dim), 0, self.horizon,
+                                       cfg.decoder_hidden, per_step=cfg.per_step_decoder and self.horizon > 1,
+                                       obs_dim=self.obs_dim,
+                                       hidden_obs=() if cfg.decoder_sees_partner else env.partner_obs,
+                                       types=self.types).to(dev)
+                self.encoder = TypeBelief(self.decoder, self.obs_dim, self.act_dim).to(dev)
+            elif cfg.latent == "learned":
                 # An interaction of one step (Tower) is its own step: the step-wise forms would only add a layer.
                 stepwise = self.horizon > 1
                 self.encoder = Encoder(self.buffer.feature_dim, cfg.latent_dim, cfg.encoder_hidden,
@@ -412,6 +428,8 @@ class Agent:
         still to come, at 2 of the H decoder passes that takes. With ``partner_prediction_weight``, each
         step's error also counts, at that weight, the decoder's on the partner's entries of its next state."""
         z, z_next = self.encoder.pair(window)  # z^n, and z^{n+1} (no gradient: a target)
+        if self.types:  # the partner types' mixture likelihood of the whole window, not Equation 1
+            return self.encoder.window_nll(window), z, z_next
         xi = self.decoder_input(next_obs, actions)
         if not self.refines:
             if not self.decoder.predicted:

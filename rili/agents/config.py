@@ -84,6 +84,13 @@ class AgentConfig:
             is observed) from z and the rest of the step, and its squared error, times this weight, joins
             Equation 1's: what the partner did is then something z must carry, not only the reward it led to.
             Needs ``decoder_sees_partner=False`` (the decoder would predict its own input). 0: the paper's.
+        latent_types: where positive, z is a belief over this many partner *types*, not an encoder's output:
+            the decoder has one reward model per type, and z^i is the posterior over the types given the last
+            k interactions under those models (:class:`~rili.agents.networks.TypeBelief`), the decoder trained
+            on the windows' marginal likelihood. For partners that keep a fixed rule among a few (Tower's
+            builders); a continuous strategy (Circle's position) is no type. Where an interaction has several
+            steps it does not combine with ``refine_latent``, nor with ``partner_prediction_weight`` where the
+            state shows the partner. 0: the paper's encoder.
         reward_scale: rewards are multiplied by this before entering the losses (Circle's are ~ -100).
         warmup: interactions of uniformly random actions before updates start.
         updates_per_step: gradient updates per environment step (1, as in the paper).
@@ -121,6 +128,7 @@ class AgentConfig:
     encoder_per_step: bool = False
     decoder_sees_partner: bool = True
     partner_prediction_weight: float = 0.0
+    latent_types: int = 0
     reward_scale: float = 0.01
     warmup: int = 20
     updates_per_step: float = 1.0
@@ -157,6 +165,10 @@ class AgentConfig:
             (not (self.partner_prediction_weight > 0 and self.decoder_sees_partner),
              "partner_prediction_weight > 0 needs decoder_sees_partner=false (the decoder would predict its own "
              "input): set decoder_sees_partner=false or partner_prediction_weight=0"),
+            (self.latent_types >= 0, f"latent_types must be >= 0, got {self.latent_types}"),
+            (not (self.latent_types > 0 and self.policy_encoder_tau is not None),
+             "latent_types and policy_encoder_tau do not combine (the belief has no weights to follow): "
+             "set latent_types=0 or policy_encoder_tau=null"),
             (self.latent_weight_decay >= 0, f"latent_weight_decay must be >= 0, got {self.latent_weight_decay}"),
             (self.reward_scale > 0, f"reward_scale must be positive, got {self.reward_scale}"),
             (self.warmup >= 0, f"warmup must be >= 0, got {self.warmup}"),

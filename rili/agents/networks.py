@@ -3,6 +3,8 @@
 - :class:`Encoder` E: a GRU over the last k interactions that predicts the latent strategy z.
 - :class:`Decoder` D: an MLP (2 x 64) that reconstructs an interaction's H rewards from its
   states, actions and z.
+- :class:`TypeBelief`: with the ``latent_types`` option, z is a belief over K partner types computed
+  from a decoder of types instead of an encoder's output.
 - :class:`Actor` pi(a | s, z) and :class:`TwinCritic` Q1, Q2 (s, z, a): SAC's MLPs (2 x 256).
 """
 
@@ -139,10 +141,16 @@ class Decoder(nn.Module):
 
     def __init__(self, trajectory_dim: int, latent_dim: int, horizon: int, hidden: int = 64,
                  per_step: bool = False, obs_dim: int | None = None, hidden_obs: Sequence[int] = (),
-                 predicted_obs: Sequence[int] = ()) -> None:
+                 predicted_obs: Sequence[int] = (), types: int = 0) -> None:
         super().__init__()
         self.horizon, self.per_step = horizon, per_step
         self.predicted = len(predicted_obs)  # state entries predicted per step, besides the reward
+        # types: one reward head per partner type, mixed by z (a belief over the types), which the net does not read
+        self.types = types
+        if types and self.predicted:
+            raise ValueError("a decoder of partner types predicts rewards only (no partner entries)")
+        outputs = types if types else 1 + self.predicted
+        net_latent = 0 if types else latent_dim
         # hidden_obs: state entries zeroed in every step of xi (the partner's, which z must carry instead).
         keep = None
         if hidden_obs:
@@ -156,17 +164,21 @@ class Decoder(nn.Module):
             if obs_dim is None:
                 raise ValueError("a per-step decoder needs obs_dim")
             self.obs_dim, self.act_dim = obs_dim, trajectory_dim // horizon - obs_dim
-            self.net = mlp(self.obs_dim + self.act_dim + 1 + latent_dim, hidden, 1 + self.predicted)
+            self.net = mlp(self.obs_dim + self.act_dim + 1 + net_latent, hidden, outputs)
             self.register_buffer("time", torch.arange(horizon, dtype=torch.float32).view(1, horizon, 1) / horizon)
         else:
-            self.net = mlp(trajectory_dim + latent_dim, hidden, horizon * (1 + self.predicted))
+            self.net = mlp(trajectory_dim + net_latent, hidden, horizon * outputs)
 
     def forward(self, trajectory: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         """The H rewards, (..., H), of trajectories (..., H * (obs + act)) under z (..., latent)."""
         return self.predict(trajectory, z)[0]
 
     def predict(self, trajectory: torch.Tensor, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """The H rewards (..., H) and the predicted state entries of each next state (..., H, predicted)."""
+        """The H rewards (..., H) and the predicted state entries of each next state (..., H, predicted).
+        With partner types, the rewards are each type's, weighted by the belief z (..., types)."""
+        if self.types:
+            rewards = (self.type_rewards(trajectory) * z.unsqueeze(-2)).sum(-1)
+            return rewards, rewards.new_zeros(*rewards.shape, 0)
         if self.keep is not None:
             trajectory = trajectory * self.keep
         h = self.horizon
@@ -180,6 +192,70 @@ class Decoder(nn.Module):
                           dim=-1)
         out = self.net(steps)
         return out[..., 0], out[..., 1:]
+
+    def type_rewards(self, trajectory: torch.Tensor) -> torch.Tensor:
+        """Each partner type's H rewards, (..., H, types), of trajectories (..., H * (obs + act))."""
+        if self.keep is not None:
+            trajectory = trajectory * self.keep
+        h = self.horizon
+        if not self.per_step:
+            return self.net(trajectory).unflatten(-1, (h, self.types))
+        lead = trajectory.shape[:-1]
+        states, actions = trajectory.split([h * self.obs_dim, h * self.act_dim], dim=-1)
+        steps = torch.cat([states.reshape(*lead, h, self.obs_dim), actions.reshape(*lead, h, self.act_dim),
+                           self.time.view(h, 1).expand(*lead, h, 1)], dim=-1)
+        return self.net(steps)
+
+
+class TypeBelief(nn.Module):
+    """The encoder of the ``latent_types`` option: z^i is the posterior over K partner types given the
+    last k interactions, computed (not learned) from the decoder of types, one reward model per type.
+
+    Each type c explains an interaction's rewards as its decoder head D_c(xi) plus Gaussian noise of
+    standard deviation ``noise`` (scaled reward units); from a uniform prior, the belief after the
+    history is softmax_c of the sum over its interactions of log N(r; D_c(xi), noise^2). The decoder is
+    trained on the windows' marginal likelihood (:meth:`window_nll`), a mixture of regressions: a type
+    is a reward function shared by every window it explains, so z cannot become a key of one window
+    the decoder memorises (what the GRU encoder and its decoder do on Tower, docs/recipes.md).
+
+    It has no parameters: the decoder's are the model. Interactions missing at the start of a stream
+    (all-zero feature rows) count for nothing.
+    """
+
+    def __init__(self, decoder: Decoder, obs_dim: int, act_dim: int, noise: float = 1.0) -> None:
+        super().__init__()
+        object.__setattr__(self, "decoder", decoder)  # not a submodule: its weights are the decoder's
+        h = decoder.horizon
+        self.split = (h * (obs_dim + act_dim), h)  # features: states and actions (xi), then the H rewards
+        self.noise = noise
+        self.refine = None  # nothing to refine within an interaction
+
+    def log_likelihoods(self, features: torch.Tensor) -> torch.Tensor:
+        """(..., T, types): log N(rewards; each type's rewards, noise^2) of each interaction (up to a
+        constant), 0 for a missing one."""
+        xi, rewards = features.split(self.split, dim=-1)
+        error = self.decoder.type_rewards(xi) - rewards.unsqueeze(-1)  # (..., T, H, types)
+        ll = -0.5 * (error / self.noise).square().sum(-2)
+        present = features.abs().sum(-1, keepdim=True) > 0
+        return ll * present
+
+    def forward(self, history: torch.Tensor) -> torch.Tensor:
+        """``history``: (B, k, F), oldest first. Returns the belief over the types, (B, types)."""
+        return self.log_likelihoods(history).sum(-2).softmax(-1)
+
+    def pair(self, window: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The beliefs of interactions n and n + 1 from ``window`` (B, k + 1, F), without gradients
+        (the decoder learns from :meth:`window_nll`, not through the policy's input)."""
+        with torch.no_grad():
+            ll = self.log_likelihoods(window)
+            return ll[:, :-1].sum(-2).softmax(-1), ll[:, 1:].sum(-2).softmax(-1)
+
+    def window_nll(self, window: torch.Tensor) -> torch.Tensor:
+        """The mean negative log marginal likelihood of the windows' rewards, -log sum_c (1 / K) prod_j
+        N(r_j; D_c(xi_j), noise^2), per reward (missing interactions excluded)."""
+        ll = self.log_likelihoods(window).sum(-2)  # (B, types)
+        rewards = (window.abs().sum(-1) > 0).sum() * self.split[1]
+        return -(torch.logsumexp(ll, -1) - math.log(ll.shape[-1])).sum() / rewards.clamp_min(1)
 
 
 class Actor(nn.Module):
