@@ -9,7 +9,7 @@ import torch
 import rili
 from rili.agents import ALGORITHMS, Agent, make_config
 from rili.agents.buffer import InteractionBuffer
-from rili.agents.networks import Actor, Decoder, Encoder, StepEmbedding
+from rili.agents.networks import Actor, Decoder, Encoder, StepEmbedding, TypeBelief
 from rili.envs.core import InteractionRecord
 
 TINY = dict(hidden=32, encoder_hidden=16, decoder_hidden=16, batch_size=8, warmup=3, buffer_size=500)
@@ -112,10 +112,14 @@ def test_the_default_recipe_learns_the_latent_step_by_step_only_where_an_interac
     assert circle.config.encoder_per_step and circle.config.per_step_decoder and circle.config.refine_latent
     assert isinstance(circle.encoder.embed, StepEmbedding) and circle.decoder.per_step
     assert circle.refines and circle.encoder.refine is not None  # z_t refined from the interaction's steps so far
-    # Tower's interaction is one step: the encoder and decoder of the whole interaction, as before the option.
+    # Tower's interaction is one step, and its builders keep their rule: z is a belief over partner types, from a
+    # decoder of the whole interaction (one step); nothing to refine.
     assert tower.horizon == 1 and tower.config.encoder_per_step and tower.config.refine_latent
-    assert not isinstance(tower.encoder.embed, StepEmbedding) and not tower.decoder.per_step
+    assert isinstance(tower.encoder, TypeBelief) and tower.types == 8 and not tower.decoder.per_step
     assert not tower.refines and tower.encoder.refine is None
+    gru = Agent("tower", "rili", latent_types=0)  # without the types: the GRU of the whole interaction
+    assert not isinstance(gru.encoder.embed, StepEmbedding) and not gru.decoder.per_step and gru.encoder.refine is None
+    assert not circle.types and not Agent("driving", "rili").types  # their partners' strategies move
     paper = Agent("circle", "rili", recipe="paper")
     assert not isinstance(paper.encoder.embed, StepEmbedding) and paper.encoder.refine is None
     # Driving's decoder also predicts the partner car's two entries of each next state; Circle shows no partner.

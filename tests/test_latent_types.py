@@ -7,8 +7,7 @@ import pytest
 import torch
 
 from rili.agents import Agent, make_config
-from rili.agents.networks import Decoder, TypeBelief
-from rili.agents.population import Population
+from rili.agents.networks import Decoder, Encoder, TypeBelief
 
 TINY = dict(hidden=32, encoder_hidden=16, decoder_hidden=16, batch_size=8, warmup=4, buffer_size=200)
 
@@ -70,25 +69,35 @@ def test_an_agent_of_types_acts_on_its_belief_learns_it_and_keeps_it_through_a_c
     history = agent.buffer.recent_history(agent.config.history)
     loaded = Agent.load(agent.save(tmp_path / "types.pt"))
     assert loaded.config.latent_types == 5 and isinstance(loaded.encoder, TypeBelief)
+    assert Agent("tower", "rili", latent_types=5, latent_type_noise=2.5, **TINY).encoder.noise == 2.5
     torch.testing.assert_close(loaded.latent(history, {}), agent.latent(history, {}))
+    # A Tower model saved before latent_types existed (a GRU encoder) loads as it was trained, whatever the default.
+    old = Agent("tower", "rili", latent_types=0, **TINY)
+    state = old.state_dict()
+    for key in ("latent_types", "latent_type_noise"):
+        del state["config"][key]
+    torch.save(state, tmp_path / "old.pt")
+    assert Agent("tower", "rili", **TINY).types == 8  # today's default: the belief
+    assert not Agent.load(tmp_path / "old.pt").types and isinstance(Agent.load(tmp_path / "old.pt").encoder, Encoder)
     before = [p.clone() for p in agent.decoder.parameters()]
     agent.latent_update(w)
     assert any(not torch.equal(b, p) for b, p in zip(before, agent.decoder.parameters()))
 
 
-def test_impossible_combinations_of_types_are_clear_errors():
+def test_impossible_values_are_clear_errors_and_types_apply_only_where_partners_keep_their_strategy():
     with pytest.raises(ValueError, match="latent_types must be >= 0"):
         make_config("rili", latent_types=-1)
-    with pytest.raises(ValueError, match="policy_encoder_tau"):
-        make_config("rili", latent_types=4, policy_encoder_tau=0.1)
-    with pytest.raises(ValueError, match="refine_latent"):
-        Agent("circle", "rili", latent_types=4, refine_latent=True, **TINY)
-    with pytest.raises(ValueError, match="partner_prediction_weight"):
-        Agent("driving", "rili", latent_types=4, refine_latent=False, partner_prediction_weight=1.0,
-              decoder_sees_partner=False, **TINY)
-    with pytest.raises(ValueError, match="population-size 1"):
-        Population("tower", "rili", seeds=(0, 1), latent_types=4, **TINY)
-    assert Agent("circle", "sac", latent_types=4, **TINY).latent_size == 0  # no latent: nothing to type
+    with pytest.raises(ValueError, match="latent_type_noise must be positive"):
+        make_config("rili", latent_types=4, latent_type_noise=0.0)
+    slow = Agent("tower", "rili", latent_types=4, refine_latent=False, policy_encoder_tau=0.1, **TINY)
+    assert slow.policy_encoder is slow.encoder  # the belief has no weights for a slow copy to follow
+    circle = Agent("circle", "rili", latent_types=4, refine_latent=True, **TINY)  # a position is no type
+    assert not circle.types and circle.latent_size == circle.config.latent_dim and circle.encoder.refine is not None
+    assert Agent("tower", "sac", latent_types=4, **TINY).latent_size == 0  # no latent: nothing to type
+    # Tower with the tower observed: the decoder of types predicts rewards only, whatever the partner weight
+    observed = Agent("tower", "rili", latent_types=4, partner_prediction_weight=1.0, decoder_sees_partner=False,
+                     env_kwargs={"observe_tower": True}, **TINY).learn(TINY["warmup"] + 2, progress=False)
+    assert observed.decoder.predicted == 0 and observed.decoder.keep is not None
 
 
 def test_the_belief_learns_which_builder_it_faces_from_random_pushes():

@@ -65,6 +65,16 @@ def test_a_population_predicts_the_partner_as_its_members_alone_would():
         assert max_difference(member, alone) < 1e-4
 
 
+def test_a_population_of_type_beliefs_trains_as_its_members_alone_would():
+    """latent_types on Tower: the belief, computed from the decoder of types, under each member's weights."""
+    options = dict(TINY, latent_types=4)
+    population = Population("tower", "rili", seeds=[1, 2], **options).learn(12, progress=False)
+    for member in population.members:
+        alone = Agent("tower", "rili", seed=member.seed, **options).learn(12, progress=False)
+        assert member.types == 4 and member.updates_done == alone.updates_done > 0
+        assert max_difference(member, alone) < 1e-4
+
+
 def test_the_weights_members_act_with_are_the_ones_the_update_steps():
     population = Population("circle", "sac", seeds=[0, 1], **TINY)
     member = population.members[1]

@@ -64,7 +64,8 @@ def test_a_key_added_after_a_save_keeps_the_behaviour_the_model_was_trained_with
     # that saw the partner car; today's default hides it, so loading must not take the recipe's value.
     agent = Agent("driving", "rili", partner_prediction_weight=0.0, **TINY)  # (a later key still, so absent too)
     state = agent.state_dict()
-    del state["config"]["decoder_sees_partner"], state["config"]["partner_prediction_weight"]
+    for key in ("decoder_sees_partner", "partner_prediction_weight", "latent_types", "latent_type_noise"):
+        del state["config"][key]
     torch.save(state, tmp_path / "old.pt")
     loaded = Agent.load(tmp_path / "old.pt")
     assert loaded.config.recipe == "default" and loaded.config.decoder_sees_partner
@@ -74,7 +75,8 @@ def test_a_key_added_after_a_save_keeps_the_behaviour_the_model_was_trained_with
     run_dir = tmp_path / "recorded"
     run_dir.mkdir()
     record = spec.record()
-    del record["config"]["decoder_sees_partner"], record["config"]["partner_prediction_weight"]
+    for key in ("decoder_sees_partner", "partner_prediction_weight", "latent_types", "latent_type_noise"):
+        del record["config"][key]
     (run_dir / runs.RUN_FILE).write_text(json.dumps(record))
     assert runs.read_run(run_dir).config["decoder_sees_partner"] is True
     with pytest.raises(ValueError, match="differs in config"):

@@ -107,14 +107,15 @@ class Agent:
         self.act_dim = env.action_space.shape[0]
         self.action_low = env.action_space.low.astype(np.float64)
         self.action_high = env.action_space.high.astype(np.float64)
-        # latent_types: z is a belief over the partner types
-        self.types = cfg.latent_types if cfg.latent == "learned" else 0
+        # latent_types: z is a belief over the partner types, where the partners keep their strategies
+        self.types = cfg.latent_types if cfg.latent == "learned" and env.fixed_strategies else 0
         self.latent_size = {"none": 0, "oracle": env.strategy_dim,
                             "learned": self.types or cfg.latent_dim}[cfg.latent]
         # state, time within the interaction, latent (and the previous step's reward)
         policy_in = self.obs_dim + 1 + self.latent_size + int(cfg.reward_feedback)
-        # z refined within the interaction (refine_latent), where it has steps after its first
-        self.refines = cfg.latent == "learned" and cfg.refine_latent and self.horizon > 1
+        # z refined within the interaction (refine_latent), where it has steps after its first (a belief over types
+        # is not refined)
+        self.refines = cfg.latent == "learned" and cfg.refine_latent and self.horizon > 1 and not self.types
 
         dev = self.device
         with torch.random.fork_rng(devices=[]):  # seeded initialisation, global RNG untouched
@@ -126,19 +127,13 @@ class Agent:
                                             env.strategy_dim, cfg.reward_scale)
             self.encoder: Encoder | None = None
             self.decoder: Decoder | None = None
-            if self.types:
-                if self.refines:
-                    raise ValueError("latent_types does not combine with refine_latent where an interaction has "
-                                     "several steps: set refine_latent=false or latent_types=0")
-                if cfg.partner_prediction_weight > 0 and env.partner_obs:
-                    raise ValueError("latent_types does not combine with partner_prediction_weight where the state "
-                                     "shows the partner: set partner_prediction_weight=0 or latent_types=0")
+            if self.types:  # the decoder of types predicts rewards only (no partner entries)
                 self.decoder = Decoder(self.horizon * (self.obs_dim + self.act_dim), 0, self.horizon,
                                        cfg.decoder_hidden, per_step=cfg.per_step_decoder and self.horizon > 1,
                                        obs_dim=self.obs_dim,
                                        hidden_obs=() if cfg.decoder_sees_partner else env.partner_obs,
                                        types=self.types).to(dev)
-                self.encoder = TypeBelief(self.decoder, self.obs_dim, self.act_dim).to(dev)
+                self.encoder = TypeBelief(self.decoder, self.obs_dim, self.act_dim, cfg.latent_type_noise).to(dev)
             elif cfg.latent == "learned":
                 # An interaction of one step (Tower) is its own step: the step-wise forms would only add a layer.
                 stepwise = self.horizon > 1
@@ -155,7 +150,7 @@ class Agent:
         # The encoder whose z the policy and critics read: the encoder itself (the paper), or a
         # slowly moving copy of it, so that the policy's input does not drift under it.
         self.policy_encoder: Encoder | None = self.encoder
-        if self.encoder is not None and cfg.policy_encoder_tau is not None:
+        if self.encoder is not None and cfg.policy_encoder_tau is not None and not self.types:
             self.policy_encoder = copy.deepcopy(self.encoder).requires_grad_(False)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)

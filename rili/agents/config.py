@@ -84,13 +84,17 @@ class AgentConfig:
             is observed) from z and the rest of the step, and its squared error, times this weight, joins
             Equation 1's: what the partner did is then something z must carry, not only the reward it led to.
             Needs ``decoder_sees_partner=False`` (the decoder would predict its own input). 0: the paper's.
-        latent_types: where positive, z is a belief over this many partner *types*, not an encoder's output:
-            the decoder has one reward model per type, and z^i is the posterior over the types given the last
-            k interactions under those models (:class:`~rili.agents.networks.TypeBelief`), the decoder trained
-            on the windows' marginal likelihood. For partners that keep a fixed rule among a few (Tower's
-            builders); a continuous strategy (Circle's position) is no type. Where an interaction has several
-            steps it does not combine with ``refine_latent``, nor with ``partner_prediction_weight`` where the
-            state shows the partner. 0: the paper's encoder.
+        latent_types: where positive, and where the partners keep their strategies (the environment's
+            ``fixed_strategies``: Tower's builders, each a rule among a few; Circle's partner position is no type),
+            z is a belief over this many partner *types*, not an encoder's output: the decoder has one reward
+            model per type, and z^i is the posterior over the types given the last k interactions under those
+            models (:class:`~rili.agents.networks.TypeBelief`), the decoder trained on the windows' marginal
+            likelihood. The belief is not refined within an interaction (``refine_latent``), has no weights for a slow
+            copy to follow (``policy_encoder_tau``), and the decoder of types predicts no partner entries
+            (``partner_prediction_weight``). 0: the paper's encoder.
+        latent_type_noise: the standard deviation (in scaled reward units) of each type's reward model around its
+            prediction: how sharply one interaction's rewards move the belief, and how softly the windows are shared
+            among the types while they learn.
         reward_scale: rewards are multiplied by this before entering the losses (Circle's are ~ -100).
         warmup: interactions of uniformly random actions before updates start.
         updates_per_step: gradient updates per environment step (1, as in the paper).
@@ -129,6 +133,7 @@ class AgentConfig:
     decoder_sees_partner: bool = True
     partner_prediction_weight: float = 0.0
     latent_types: int = 0
+    latent_type_noise: float = 1.0
     reward_scale: float = 0.01
     warmup: int = 20
     updates_per_step: float = 1.0
@@ -166,9 +171,7 @@ class AgentConfig:
              "partner_prediction_weight > 0 needs decoder_sees_partner=false (the decoder would predict its own "
              "input): set decoder_sees_partner=false or partner_prediction_weight=0"),
             (self.latent_types >= 0, f"latent_types must be >= 0, got {self.latent_types}"),
-            (not (self.latent_types > 0 and self.policy_encoder_tau is not None),
-             "latent_types and policy_encoder_tau do not combine (the belief has no weights to follow): "
-             "set latent_types=0 or policy_encoder_tau=null"),
+            (self.latent_type_noise > 0, f"latent_type_noise must be positive, got {self.latent_type_noise}"),
             (self.latent_weight_decay >= 0, f"latent_weight_decay must be >= 0, got {self.latent_weight_decay}"),
             (self.reward_scale > 0, f"reward_scale must be positive, got {self.reward_scale}"),
             (self.warmup >= 0, f"warmup must be >= 0, got {self.warmup}"),
@@ -224,6 +227,9 @@ RECIPES: dict[str, dict[str, Any]] = {
         # the decoder also predicts the partner's part of each next state (Driving's partner car, whose x from step 6
         # on is the merge lane), so z must carry what the partner does, not only the reward it led to
         "partner_prediction_weight": 1.0,
+        # where partners keep their strategy, a rule among a few (Tower's builders), z is a belief over 8 partner
+        # types from the decoder's 8 reward models, which a window cannot key: the GRU's z lets its decoder memorise
+        "latent_types": 8,
     },
 }
 DEFAULT_RECIPE = "default"

@@ -113,9 +113,6 @@ class Population:
             raise ValueError("a population needs at least one member")
         check_seeds(m.seed for m in members)
         lead = members[0]
-        if lead.types:
-            raise ValueError("a population does not train latent_types agents yet: train each seed alone "
-                             "(--population-size 1) or set latent_types=0")
         for m in members[1:]:
             if (m.env_name, m.env_kwargs, m.algorithm, m.config) != (lead.env_name, lead.env_kwargs, lead.algorithm,
                                                                       lead.config):

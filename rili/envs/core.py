@@ -106,6 +106,9 @@ class PartnerEnv(gym.Env):
     # The observation's entries that show the partner (Driving: the partner car's position); a decoder
     # that does not see them must learn the partner from z (``AgentConfig.decoder_sees_partner``).
     partner_obs: tuple[int, ...] = ()
+    # Whether each partner keeps one strategy, a rule among a few, from interaction to interaction (Tower's builders):
+    # the strategies are then types, and a belief over types can stand for z (``AgentConfig.latent_types``).
+    fixed_strategies: bool = False
     default_partners: tuple[str, ...] = ("dynamics1", "dynamics2", "dynamics3")
 
     def __init__(

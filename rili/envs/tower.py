@@ -162,6 +162,7 @@ class TowerEnv(PartnerEnv):
 
     horizon = 1
     strategy_dim = N_BLOCKS
+    fixed_strategies = True  # a person keeps their building rule
     default_partners = ("bottom-up", "top-down", "middle-out-a", "middle-out-b")
 
     def __init__(
