@@ -56,6 +56,10 @@ def test_the_decoder_of_types_predicts_each_types_rewards_mixed_by_the_belief():
     per_type = decoder.type_rewards(xi)  # (7, H, 3)
     torch.testing.assert_close(decoder(xi, z), (per_type * z.unsqueeze(1)).sum(-1))
     torch.testing.assert_close(decoder(xi, torch.eye(3)[[1] * 7]), per_type[..., 1])
+    # per step (H = 2, obs 2, act 1): each step's K rewards from that step alone (next state, action, t / H)
+    per_step = Decoder(6, 0, 2, hidden=8, per_step=True, obs_dim=2, types=3)
+    steps = [torch.cat([xi[:, 2 * t:2 * t + 2], xi[:, 4 + t:5 + t], torch.full((7, 1), t / 2)], -1) for t in (0, 1)]
+    torch.testing.assert_close(per_step.type_rewards(xi), torch.stack([per_step.net(x) for x in steps], 1))
 
 
 def test_an_agent_of_types_acts_on_its_belief_learns_it_and_keeps_it_through_a_checkpoint(tmp_path):

@@ -185,26 +185,27 @@ class Decoder(nn.Module):
         if not self.per_step:
             out = self.net(torch.cat([trajectory, z], dim=-1))
             return out[..., :h], out[..., h:].unflatten(-1, (h, self.predicted))
-        lead = trajectory.shape[:-1]  # any leading shape: (B,), or (B, H) for one z per step
-        states, actions = trajectory.split([h * self.obs_dim, h * self.act_dim], dim=-1)
-        steps = torch.cat([states.reshape(*lead, h, self.obs_dim), actions.reshape(*lead, h, self.act_dim),
-                           self.time.view(h, 1).expand(*lead, h, 1), z.unsqueeze(-2).expand(*lead, h, z.shape[-1])],
-                          dim=-1)
-        out = self.net(steps)
+        out = self.net(self._steps(trajectory, z))
         return out[..., 0], out[..., 1:]
+
+    def _steps(self, trajectory: torch.Tensor, z: torch.Tensor | None) -> torch.Tensor:
+        """The per-step decoder's input, (..., H, obs + act + 1 [+ latent]): each step's next state, action,
+        t / H [and z]. ``trajectory`` may have any leading shape: (B,), or (B, H) for one z per step."""
+        h, lead = self.horizon, trajectory.shape[:-1]
+        states, actions = trajectory.split([h * self.obs_dim, h * self.act_dim], dim=-1)
+        parts = [states.reshape(*lead, h, self.obs_dim), actions.reshape(*lead, h, self.act_dim),
+                 self.time.view(h, 1).expand(*lead, h, 1)]
+        if z is not None:
+            parts.append(z.unsqueeze(-2).expand(*lead, h, z.shape[-1]))
+        return torch.cat(parts, dim=-1)
 
     def type_rewards(self, trajectory: torch.Tensor) -> torch.Tensor:
         """Each partner type's H rewards, (..., H, types), of trajectories (..., H * (obs + act))."""
         if self.keep is not None:
             trajectory = trajectory * self.keep
-        h = self.horizon
         if not self.per_step:
-            return self.net(trajectory).unflatten(-1, (h, self.types))
-        lead = trajectory.shape[:-1]
-        states, actions = trajectory.split([h * self.obs_dim, h * self.act_dim], dim=-1)
-        steps = torch.cat([states.reshape(*lead, h, self.obs_dim), actions.reshape(*lead, h, self.act_dim),
-                           self.time.view(h, 1).expand(*lead, h, 1)], dim=-1)
-        return self.net(steps)
+            return self.net(trajectory).unflatten(-1, (self.horizon, self.types))
+        return self.net(self._steps(trajectory, None))
 
 
 class TypeBelief(nn.Module):
