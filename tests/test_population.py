@@ -65,9 +65,11 @@ def test_a_population_predicts_the_partner_as_its_members_alone_would():
         assert max_difference(member, alone) < 1e-4
 
 
-def test_a_population_of_type_beliefs_trains_as_its_members_alone_would():
-    """latent_types on Tower: the belief, computed from the decoder of types, under each member's weights."""
-    options = dict(TINY, latent_types=4)
+@pytest.mark.parametrize("spread", [False, True])
+def test_a_population_of_type_beliefs_trains_as_its_members_alone_would(spread):
+    """latent_types on Tower: the belief, computed from the decoder of types, under each member's weights
+    (with latent_type_spread, each member spreads its own heads, in its slice of the stacked weights)."""
+    options = dict(TINY, latent_types=4, latent_type_spread=spread)
     population = Population("tower", "rili", seeds=[1, 2], **options).learn(12, progress=False)
     for member in population.members:
         alone = Agent("tower", "rili", seed=member.seed, **options).learn(12, progress=False)

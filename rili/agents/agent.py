@@ -343,7 +343,19 @@ class Agent:
         self._update_credit += max(cfg.updates_per_step * self.horizon, cfg.min_updates_per_interaction)
         n = int(self._update_credit)
         self._update_credit -= n
+        if n and self.updates_done == 0 and self.types and cfg.latent_type_spread:
+            self.spread_type_heads()
         return n
+
+    @torch.no_grad()
+    def spread_type_heads(self) -> None:
+        """``latent_type_spread``: each type head's output bias at its own level, evenly from the lowest to the
+        highest (scaled) reward in the buffer, in place (a population's member writes into its slice)."""
+        n = min(self.buffer.total, self.buffer.capacity)
+        rewards = self.buffer.rewards[:n] * self.config.reward_scale
+        levels = torch.linspace(float(rewards.min()), float(rewards.max()), self.types)
+        bias = self.decoder.net[-1].bias
+        bias.copy_(levels.repeat(bias.numel() // self.types).to(bias.device))  # (H, types) flattened, or (types,)
 
     def learn(self, interactions: int, progress: bool = True, log_dir: str | os.PathLike | None = None,
               checkpoint_every: int | None = None, callback: Callable[["Agent", dict], None] | None = None) -> "Agent":

@@ -95,6 +95,9 @@ class AgentConfig:
         latent_type_noise: the standard deviation (in scaled reward units) of each type's reward model around its
             prediction: how sharply one interaction's rewards move the belief, and how softly the windows are shared
             among the types while they learn.
+        latent_type_spread: the type heads start as constant predictions spread evenly over the rewards in the
+            buffer when updates begin (their output biases), so that each window first goes to the head nearest its
+            reward level and the heads break their symmetry at once. False: every head starts near the same value.
         reward_scale: rewards are multiplied by this before entering the losses (Circle's are ~ -100).
         warmup: interactions of uniformly random actions before updates start.
         updates_per_step: gradient updates per environment step (1, as in the paper).
@@ -134,6 +137,7 @@ class AgentConfig:
     partner_prediction_weight: float = 0.0
     latent_types: int = 0
     latent_type_noise: float = 1.0
+    latent_type_spread: bool = False
     reward_scale: float = 0.01
     warmup: int = 20
     updates_per_step: float = 1.0
