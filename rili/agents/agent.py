@@ -433,7 +433,9 @@ class Agent:
         of each window b, one refined z_t with t = ``refine_at[b]`` (in 1 .. H - 1, drawn uniformly by the
         caller), weighted by H - 1: its mean over the draws is the error of every z_t on every reward
         still to come, at 2 of the H decoder passes that takes. With ``partner_prediction_weight``, each
-        step's error also counts, at that weight, the decoder's on the partner's entries of its next state."""
+        step's error also counts, at that weight, the decoder's on the partner's entries of its next state.
+        With ``latent_types`` the loss is instead the windows' negative log marginal likelihood under the
+        types (:meth:`~rili.agents.networks.TypeBelief.window_nll`), and z^n, z^{n+1} are beliefs."""
         z, z_next = self.encoder.pair(window)  # z^n, and z^{n+1} (no gradient: a target)
         if self.types:  # the partner types' mixture likelihood of the whole window, not Equation 1
             return self.encoder.window_nll(window), z, z_next
