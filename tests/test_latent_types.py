@@ -47,6 +47,10 @@ def test_the_windows_loss_is_their_negative_log_marginal_likelihood_per_reward()
     marginal = torch.log(torch.exp(log_lik.sum(1)).mean(-1))  # log (1/K) sum_c prod_j N(...)
     expected = -marginal.sum() / ((5 * 3 - 1) * 2)
     torch.testing.assert_close(belief.window_nll(window), expected)
+    nll, z, z_next = belief.nll_and_pair(window)  # the update's single pass gives the same three
+    torch.testing.assert_close(nll, expected)
+    for mine, theirs in zip((z, z_next), belief.pair(window)):
+        torch.testing.assert_close(mine, theirs)
 
 
 def test_the_decoder_of_types_predicts_each_types_rewards_mixed_by_the_belief():

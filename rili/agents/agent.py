@@ -436,9 +436,9 @@ class Agent:
         step's error also counts, at that weight, the decoder's on the partner's entries of its next state.
         With ``latent_types`` the loss is instead the windows' negative log marginal likelihood under the
         types (:meth:`~rili.agents.networks.TypeBelief.window_nll`), and z^n, z^{n+1} are beliefs."""
-        z, z_next = self.encoder.pair(window)  # z^n, and z^{n+1} (no gradient: a target)
         if self.types:  # the partner types' mixture likelihood of the whole window, not Equation 1
-            return self.encoder.window_nll(window), z, z_next
+            return self.encoder.nll_and_pair(window)
+        z, z_next = self.encoder.pair(window)  # z^n, and z^{n+1} (no gradient: a target)
         xi = self.decoder_input(next_obs, actions)
         if not self.refines:
             if not self.decoder.predicted:

@@ -254,9 +254,16 @@ class TypeBelief(nn.Module):
     def window_nll(self, window: torch.Tensor) -> torch.Tensor:
         """The mean negative log marginal likelihood of the windows' rewards, -log sum_c (1 / K) prod_j
         N(r_j; D_c(xi_j), noise^2), per reward (missing interactions excluded)."""
-        ll = self.log_likelihoods(window).sum(-2)  # (B, types)
+        return self.nll_and_pair(window)[0]
+
+    def nll_and_pair(self, window: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """:meth:`window_nll` and :meth:`pair` from one pass of the decoder over the window (the update's)."""
+        ll = self.log_likelihoods(window)  # (B, k + 1, types)
         rewards = (window.abs().sum(-1) > 0).sum() * self.split[1]
-        return -(torch.logsumexp(ll, -1) - math.log(ll.shape[-1])).sum() / rewards.clamp_min(1)
+        total = ll.sum(-2)
+        nll = -(torch.logsumexp(total, -1) - math.log(total.shape[-1])).sum() / rewards.clamp_min(1)
+        seen = ll.detach()
+        return nll, seen[:, :-1].sum(-2).softmax(-1), seen[:, 1:].sum(-2).softmax(-1)
 
 
 class Actor(nn.Module):
