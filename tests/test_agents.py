@@ -321,6 +321,38 @@ def test_act_is_the_one_way_to_act():
     assert agent.training_policy() == "sample"
 
 
+def test_random_interactions_are_drawn_per_interaction_after_warmup():
+    """``random_interactions``: after warmup a share of the training interactions is played with uniform
+    actions, each decided as it starts; 0 (the paper's) draws nothing from the agent's random stream."""
+    def policies(p, n=400):
+        agent = Agent("tower", "oracle", seed=0, random_interactions=p, **TINY)
+        seen = []
+        for _ in range(n):
+            obs, info = agent.reset()
+            seen.append(agent.training_policy())
+            record = agent.run_interaction(agent.env, obs, info, agent.next_latent(info))
+            agent.interactions_done += 1  # counted as store() would, without the updates
+            if seen[-1] == "random":  # every action of a random interaction is uniform, not the policy's
+                assert not np.allclose(record.actions, agent.predict(obs, 0, agent.next_latent(info)))
+        return seen, agent.rng.random()
+
+    seen, _ = policies(0.25)
+    assert seen[:TINY["warmup"]] == ["random"] * TINY["warmup"]
+    share = seen[TINY["warmup"]:].count("random") / len(seen[TINY["warmup"]:])
+    assert 0.18 < share < 0.32
+    never, after_none = policies(0.0, n=50)
+    assert never[TINY["warmup"]:] == ["sample"] * (50 - TINY["warmup"])
+    # nothing drawn for it with 0: the random stream is where 50 plain interactions leave it
+    plain = Agent("tower", "oracle", seed=0, **TINY)
+    for _ in range(50):
+        obs, info = plain.reset()
+        plain.run_interaction(plain.env, obs, info, plain.next_latent(info))
+        plain.interactions_done += 1
+    assert after_none == plain.rng.random()
+    with pytest.raises(ValueError, match="random_interactions must lie in"):
+        make_config("rili", random_interactions=1.5)
+
+
 def test_begin_starts_a_new_stream_with_its_own_seed():
     """A new partner or person: the same seed gives the same stream, another seed another one."""
     base = Agent("circle", "rili", seed=0, **TINY)

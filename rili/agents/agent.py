@@ -198,6 +198,7 @@ class Agent:
         self.updates_done = 0
         self._update_credit = 0.0
         self._started = False  # whether the current stream has begun (env reset with the stream's seed)
+        self._random_interaction = False  # random_interactions: the interaction under way is played at random
         self._stream_seed = self.seed  # the seed the current stream's first reset uses
 
     # ----------------------------------------------------------------- acting
@@ -232,8 +233,9 @@ class Agent:
         return a[0].cpu().numpy().astype(np.float64)
 
     def training_policy(self) -> str:
-        """How the agent acts while it learns: ``"random"`` during warmup, then ``"sample"``."""
-        return "random" if self.interactions_done < self.config.warmup else "sample"
+        """How the agent acts while it learns: ``"random"`` during warmup (and in the interactions that
+        ``random_interactions`` draws), ``"sample"`` otherwise."""
+        return "random" if self.interactions_done < self.config.warmup or self._random_interaction else "sample"
 
     def act(self, obs: np.ndarray, t: int, z: torch.Tensor, policy: str | None = None,
             prev_reward: float = 0.0) -> np.ndarray:
@@ -305,7 +307,10 @@ class Agent:
         self.buffer.start_stream()
 
     def reset(self) -> tuple[np.ndarray, dict]:
-        """Start the agent's next interaction: ``env.reset()``, seeded at the first of a stream."""
+        """Start the agent's next interaction: ``env.reset()``, seeded at the first of a stream
+        (and, with ``random_interactions``, draw whether it is played at random)."""
+        p = self.config.random_interactions
+        self._random_interaction = bool(p) and self.interactions_done >= self.config.warmup and self.rng.random() < p
         if not self._started:
             self.buffer.start_stream()
             self._started = True

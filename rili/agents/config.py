@@ -100,6 +100,10 @@ class AgentConfig:
             reward level and the heads break their symmetry at once. False: every head starts near the same value.
         reward_scale: rewards are multiplied by this before entering the losses (Circle's are ~ -100).
         warmup: interactions of uniformly random actions before updates start.
+        random_interactions: after warmup, the probability that a training interaction is played with uniformly
+            random actions all the same (decided as it starts). Where the best action is one of a few orders
+            (Tower's pushes) the policy's noise only tries orders near its own, and an order never tried is one
+            the critic cannot know. 0: the paper's.
         updates_per_step: gradient updates per environment step (1, as in the paper).
         min_updates_per_interaction: a floor on the updates per interaction, for short interactions
             (Tower's H = 1 gets one update per interaction from ``updates_per_step`` alone).
@@ -140,6 +144,7 @@ class AgentConfig:
     latent_type_spread: bool = False
     reward_scale: float = 0.01
     warmup: int = 20
+    random_interactions: float = 0.0
     updates_per_step: float = 1.0
     min_updates_per_interaction: float = 0.0
     buffer_size: int = 100_000
@@ -179,6 +184,8 @@ class AgentConfig:
             (self.latent_weight_decay >= 0, f"latent_weight_decay must be >= 0, got {self.latent_weight_decay}"),
             (self.reward_scale > 0, f"reward_scale must be positive, got {self.reward_scale}"),
             (self.warmup >= 0, f"warmup must be >= 0, got {self.warmup}"),
+            (0.0 <= self.random_interactions <= 1.0,
+             f"random_interactions must lie in [0, 1] (a probability), got {self.random_interactions}"),
             (self.min_updates_per_interaction >= 0,
              f"min_updates_per_interaction must be >= 0, got {self.min_updates_per_interaction}"),
             (self.updates_per_step >= 0, f"updates_per_step must be >= 0, got {self.updates_per_step}"),
