@@ -62,14 +62,14 @@ class RunSpec:
     def record(self) -> dict[str, Any]:
         """What ``run.json`` holds: these fields, with ``config`` resolved to the whole configuration."""
         return plain({**{f.name: getattr(self, f.name) for f in fields(RunSpec)},
-                      "config": resolved_config(self.algorithm, self.config)})
+                      "config": resolved_config(self.algorithm, self.config, self.env)})
 
 
-def resolved_config(algorithm: str, config: dict[str, Any]) -> dict[str, Any]:
-    """The whole agent configuration that ``config`` (overrides, or a whole one) resolves to."""
+def resolved_config(algorithm: str, config: dict[str, Any], env: str | None = None) -> dict[str, Any]:
+    """The whole agent configuration that ``config`` (overrides, or a whole one) resolves to in ``env``."""
     from rili.agents.config import make_config
 
-    return plain(make_config(algorithm, **config).to_dict())
+    return plain(make_config(algorithm, env=env, **config).to_dict())
 
 
 def read_run(run_dir: str | os.PathLike) -> RunSpec:
@@ -96,7 +96,8 @@ def check_run_dir(spec: RunSpec, run_dir: str | os.PathLike) -> None:
     have, wanted = read_run(run_dir), spec
     diff = [k for k in ("env", "algorithm", "seed", "env_kwargs")
             if plain(getattr(have, k)) != plain(getattr(wanted, k))]
-    if resolved_config(have.algorithm, have.config) != resolved_config(wanted.algorithm, wanted.config):
+    if (resolved_config(have.algorithm, have.config, have.env)
+            != resolved_config(wanted.algorithm, wanted.config, wanted.env)):
         diff.append("config")
     if have.interactions > wanted.interactions:
         diff.append("interactions")

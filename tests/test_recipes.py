@@ -10,7 +10,7 @@ import torch
 
 from rili import runs
 from rili.agents import Agent, AgentConfig, make_config
-from rili.agents.config import RECIPES
+from rili.agents.config import ENV_RECIPES, RECIPES
 from rili.agents.diagnostics import buffer_latent_r2, probe_r2
 from rili.agents.networks import TwinCritic
 
@@ -29,6 +29,25 @@ def test_the_default_recipe_is_used_unless_told_and_overrides_go_on_top():
     assert make_config("rili", "paper", entropy_target="normalized").entropy_target == "normalized"
     assert make_config("oracle", recipe="paper").latent == "oracle"
     assert make_config("sili", "default").stability_weight == 1.0  # the algorithm's own settings stay
+
+
+def test_a_recipe_tunes_one_environment_under_the_overrides(tmp_path):
+    tower = ENV_RECIPES["default"]["tower"]
+    share = tower["random_interactions"]
+    assert make_config("rili", env="tower").random_interactions == share > AgentConfig.random_interactions
+    assert make_config("oracle", env="rili/Tower-v0").random_interactions == share
+    assert make_config("rili", env="circle") == make_config("rili")  # no entries for Circle
+    assert make_config("rili", "paper", env="tower") == make_config("rili", "paper")  # nor in the paper's recipe
+    assert make_config("sac", env="tower", random_interactions=0.5).random_interactions == 0.5  # --set goes on top
+    assert Agent("tower", "sili", **TINY).config.random_interactions == share
+    # a run directory records, and compares, the configuration resolved for its environment
+    spec = runs.RunSpec(env="tower", algorithm="rili", seed=0, interactions=5, config={"hidden": 32})
+    assert spec.record()["config"]["random_interactions"] == share
+    (tmp_path / runs.RUN_FILE).write_text(json.dumps(spec.record()))
+    runs.check_run_dir(spec, tmp_path)
+    with pytest.raises(ValueError, match="differs in config"):
+        runs.check_run_dir(runs.RunSpec(**{**vars(spec), "config": {"hidden": 32, "random_interactions": 0.0}}),
+                           tmp_path)
 
 
 def test_an_unknown_recipe_is_a_clear_error():

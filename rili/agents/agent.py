@@ -83,8 +83,8 @@ class Agent:
     def __init__(self, env: str = "circle", algorithm: str = "rili", *, seed: int = 0,
                  env_kwargs: dict[str, Any] | None = None, recipe: str | None = None, **overrides: Any) -> None:
         self.algorithm = algorithm
-        self.config: AgentConfig = make_config(algorithm, recipe, **overrides)
         self.env_name = rili.envs.env_id(env)
+        self.config: AgentConfig = make_config(algorithm, recipe, self.env_name, **overrides)
         self.env_kwargs = dict(env_kwargs or {})
         self.env: PartnerEnv = rili.envs.make(self.env_name, **self.env_kwargs)
         self.seed = int(seed)

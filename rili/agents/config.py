@@ -245,6 +245,18 @@ RECIPES: dict[str, dict[str, Any]] = {
 }
 DEFAULT_RECIPE = "default"
 
+# Where one environment needs more than a recipe's shared values (as RL Zoo tunes each environment): the
+# recipe's overrides for that environment alone, by short name, under any --set. Every algorithm gets them alike.
+ENV_RECIPES: dict[str, dict[str, dict[str, Any]]] = {
+    "paper": {},
+    "default": {
+        # Tower's pushes matter only through their order (24 of them), and the policy's noise only tries orders near
+        # its own: the order that builds one builder's tower may never be tried, and the critic cannot value an
+        # order it never saw. One interaction in five played at random keeps trying them all.
+        "tower": {"random_interactions": 0.2},
+    },
+}
+
 
 def saved_config(config: dict[str, Any]) -> dict[str, Any]:
     """A whole configuration as an earlier version saved it (a checkpoint's, a run's ``run.json``),
@@ -254,9 +266,10 @@ def saved_config(config: dict[str, Any]) -> dict[str, Any]:
     return {**AgentConfig().to_dict(), "recipe": "paper", **config}
 
 
-def make_config(algorithm: str, recipe: str | None = None, **overrides: Any) -> AgentConfig:
-    """The config of ``algorithm`` under ``recipe`` (:data:`DEFAULT_RECIPE` if None) with
-    ``overrides`` applied on top (unknown keys are an error)."""
+def make_config(algorithm: str, recipe: str | None = None, env: str | None = None, **overrides: Any) -> AgentConfig:
+    """The config of ``algorithm`` under ``recipe`` (:data:`DEFAULT_RECIPE` if None) for environment
+    ``env`` (its :data:`ENV_RECIPES` entries; a short name or an id, None: none) with ``overrides`` applied
+    on top (unknown keys are an error)."""
     if algorithm not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {algorithm!r}; accepted: {', '.join(ALGORITHMS)}")
     recipe = overrides.pop("recipe", None) if recipe is None else recipe
@@ -268,7 +281,17 @@ def make_config(algorithm: str, recipe: str | None = None, **overrides: Any) -> 
     unknown = sorted(set(overrides) - fields)
     if unknown:
         raise ValueError(f"unknown agent parameter(s) {unknown}; accepted: {', '.join(sorted(fields))}")
-    base = {**RECIPES[recipe], **ALGORITHMS[algorithm]}
+    base = {**RECIPES[recipe], **env_recipe(recipe, env), **ALGORITHMS[algorithm]}
     if "gamma" in overrides and "interaction_discount" not in overrides:
         base.pop("interaction_discount", None)  # the gamma asked for is the one used
     return AgentConfig(**{**base, **overrides, "recipe": recipe}).validate()
+
+
+def env_recipe(recipe: str, env: str | None) -> dict[str, Any]:
+    """``recipe``'s overrides for environment ``env`` alone (:data:`ENV_RECIPES`; empty for None)."""
+    if env is None:
+        return {}
+    from rili.envs import env_id
+
+    wanted = env_id(env)
+    return next((values for name, values in ENV_RECIPES.get(recipe, {}).items() if env_id(name) == wanted), {})
