@@ -353,6 +353,42 @@ def test_random_interactions_are_drawn_per_interaction_after_warmup():
         make_config("rili", random_interactions=1.5)
 
 
+def test_action_candidates_act_with_the_action_the_critics_value_most(tmp_path):
+    """``action_candidates``: the action is the one the critics value most among the policy's and N uniform ones,
+    a fixed set for the mean action (evaluation stays deterministic, a saved agent acts the same), fresh ones when
+    sampling."""
+    target = torch.tensor([0.9, 0.1, 0.6, 0.3])
+
+    class Prefers(torch.nn.Module):  # twin critics that value an action by its closeness to `target`
+        def forward(self, x, a, grad_weights=True):
+            return -(a - target).square().sum(-1).expand(2, -1) - torch.tensor([[0.0], [1.0]])
+
+    agent = Agent("tower", "oracle", seed=0, action_candidates=64, **TINY)
+    obs, info = agent.reset()
+    z = agent.next_latent(info)
+    x = agent._policy_input(torch.as_tensor(obs, dtype=torch.float32), 0, z, 0.0)
+    mean = agent.actor.mean_action(x).detach()
+    agent.save(tmp_path / "a.pt")
+    np.testing.assert_array_equal(Agent.load(tmp_path / "a.pt")._fixed_candidates.numpy(),
+                                  agent._fixed_candidates.numpy())
+    agent.critic = Prefers()
+    options = torch.cat([mean, agent._fixed_candidates])
+    nearest = options[(options - target).square().sum(-1).argmin()]
+    np.testing.assert_allclose(agent.predict(obs, 0, z), nearest.numpy(), rtol=1e-6)
+    assert not np.allclose(agent.predict(obs, 0, z), mean[0].numpy())
+    assert agent.env.action_space.contains(agent.predict(obs, 0, z).astype(np.float32))
+    sampled = [agent.predict(obs, 0, z, deterministic=False) for _ in range(3)]
+    assert not np.allclose(sampled[0], sampled[1])  # fresh candidates for each sample
+    assert all(np.square(a - target.numpy()).sum() < 0.2 for a in sampled)  # and the best of them taken
+    plain = Agent("tower", "oracle", seed=0, **TINY)
+    obs, info = plain.reset()
+    z = plain.next_latent(info)
+    x = plain._policy_input(torch.as_tensor(obs, dtype=torch.float32), 0, z, 0.0)
+    np.testing.assert_allclose(plain.predict(obs, 0, z), plain.actor.mean_action(x)[0].detach().numpy(), rtol=1e-6)
+    with pytest.raises(ValueError, match="action_candidates must be >= 0"):
+        make_config("rili", action_candidates=-1)
+
+
 def test_begin_starts_a_new_stream_with_its_own_seed():
     """A new partner or person: the same seed gives the same stream, another seed another one."""
     base = Agent("circle", "rili", seed=0, **TINY)

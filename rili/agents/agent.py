@@ -199,6 +199,11 @@ class Agent:
         self._update_credit = 0.0
         self._started = False  # whether the current stream has begun (env reset with the stream's seed)
         self._random_interaction = False  # random_interactions: the interaction under way is played at random
+        if cfg.action_candidates:  # the mean action's candidates: fixed by the seed, not drawn from the agent's streams
+            self._box_low = torch.as_tensor(self.action_low, dtype=torch.float32)
+            self._box_high = torch.as_tensor(self.action_high, dtype=torch.float32)
+            unit = torch.rand(cfg.action_candidates, self.act_dim, generator=torch.Generator().manual_seed(self.seed))
+            self._fixed_candidates = (self._box_low + (self._box_high - self._box_low) * unit).to(dev)
         self._stream_seed = self.seed  # the seed the current stream's first reset uses
 
     # ----------------------------------------------------------------- acting
@@ -230,7 +235,20 @@ class Agent:
         ``z``; ``prev_reward`` is the reward of step t - 1 (0 at t = 0), seen if ``reward_feedback``."""
         x = self._policy_input(torch.as_tensor(obs, dtype=torch.float32, device=self.device), t, z, prev_reward)
         a = self.actor.mean_action(x) if deterministic else self.actor.sample(x, self.torch_rng)[0]
+        if self.config.action_candidates:
+            a = self._best_candidate(x, a, fixed=deterministic)
         return a[0].cpu().numpy().astype(np.float64)
+
+    def _best_candidate(self, x: torch.Tensor, a: torch.Tensor, fixed: bool) -> torch.Tensor:
+        """``action_candidates``: of ``a`` (1, A) and the candidate actions, the one the critics value most."""
+        if fixed:
+            candidates = self._fixed_candidates
+        else:
+            unit = torch.rand(self.config.action_candidates, self.act_dim, generator=self.torch_rng)
+            candidates = (self._box_low + (self._box_high - self._box_low) * unit).to(self.device)
+        options = torch.cat([a, candidates])
+        q = self.critic(x.expand(len(options), -1), options).amin(0)
+        return options[q.argmax()].unsqueeze(0)
 
     def training_policy(self) -> str:
         """How the agent acts while it learns: ``"random"`` during warmup (and in the interactions that

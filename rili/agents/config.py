@@ -104,6 +104,11 @@ class AgentConfig:
             random actions all the same (decided as it starts). Where the best action is one of a few orders
             (Tower's pushes) the policy's noise only tries orders near its own, and an order never tried is one
             the critic cannot know. 0: the paper's.
+        action_candidates: where positive, the agent acts with the action its critics value most (the smaller of the
+            two) among the policy's own (its mean, or its sample while it trains) and this many uniformly random
+            actions: a fixed set for the mean action, so that evaluation stays deterministic, fresh ones for each
+            sample. Where the reward counts the actions' order (Tower), the actor's gradient steps cannot cross from
+            one order to a better one the critic knows, through the worse orders in between. 0: the policy's action.
         updates_per_step: gradient updates per environment step (1, as in the paper).
         min_updates_per_interaction: a floor on the updates per interaction, for short interactions
             (Tower's H = 1 gets one update per interaction from ``updates_per_step`` alone).
@@ -145,6 +150,7 @@ class AgentConfig:
     reward_scale: float = 0.01
     warmup: int = 20
     random_interactions: float = 0.0
+    action_candidates: int = 0
     updates_per_step: float = 1.0
     min_updates_per_interaction: float = 0.0
     buffer_size: int = 100_000
@@ -184,6 +190,7 @@ class AgentConfig:
             (self.latent_weight_decay >= 0, f"latent_weight_decay must be >= 0, got {self.latent_weight_decay}"),
             (self.reward_scale > 0, f"reward_scale must be positive, got {self.reward_scale}"),
             (self.warmup >= 0, f"warmup must be >= 0, got {self.warmup}"),
+            (self.action_candidates >= 0, f"action_candidates must be >= 0, got {self.action_candidates}"),
             (0.0 <= self.random_interactions <= 1.0,
              f"random_interactions must lie in [0, 1] (a probability), got {self.random_interactions}"),
             (self.min_updates_per_interaction >= 0,
