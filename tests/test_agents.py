@@ -334,21 +334,21 @@ def test_random_interactions_are_drawn_per_interaction_after_warmup():
             agent.interactions_done += 1  # counted as store() would, without the updates
             if seen[-1] == "random":  # every action of a random interaction is uniform, not the policy's
                 assert not np.allclose(record.actions, agent.predict(obs, 0, agent.next_latent(info)))
-        return seen, agent.rng.random()
+        return seen
 
-    seen, _ = policies(0.25)
+    seen = policies(0.25)
     assert seen[:TINY["warmup"]] == ["random"] * TINY["warmup"]
     share = seen[TINY["warmup"]:].count("random") / len(seen[TINY["warmup"]:])
     assert 0.18 < share < 0.32
-    never, after_none = policies(0.0, n=50)
+    never = policies(0.0, n=50)
     assert never[TINY["warmup"]:] == ["sample"] * (50 - TINY["warmup"])
-    # nothing drawn for it with 0: the random stream is where 50 plain interactions leave it
-    plain = Agent("tower", "oracle", seed=0, **TINY)
-    for _ in range(50):
-        obs, info = plain.reset()
-        plain.run_interaction(plain.env, obs, info, plain.next_latent(info))
-        plain.interactions_done += 1
-    assert after_none == plain.rng.random()
+    # nothing drawn for it with 0 (the paper's): a reset after warmup leaves the agent's random stream as it was
+    for p, draws in ((0.0, False), (0.25, True)):
+        agent = Agent("tower", "oracle", seed=0, random_interactions=p, **TINY)
+        agent.interactions_done = TINY["warmup"]
+        before = agent.rng.bit_generator.state
+        agent.reset()
+        assert (agent.rng.bit_generator.state != before) == draws
     with pytest.raises(ValueError, match="random_interactions must lie in"):
         make_config("rili", random_interactions=1.5)
 
