@@ -232,7 +232,8 @@ class Agent:
     def predict(self, obs: np.ndarray, t: int, z: torch.Tensor, deterministic: bool = True,
                 prev_reward: float = 0.0) -> np.ndarray:
         """The policy's action for observation ``obs`` at step ``t`` of an interaction with latent
-        ``z``; ``prev_reward`` is the reward of step t - 1 (0 at t = 0), seen if ``reward_feedback``."""
+        ``z`` (with ``action_candidates``, the best of it and the candidates by the critics);
+        ``prev_reward`` is the reward of step t - 1 (0 at t = 0), seen if ``reward_feedback``."""
         x = self._policy_input(torch.as_tensor(obs, dtype=torch.float32, device=self.device), t, z, prev_reward)
         a = self.actor.mean_action(x) if deterministic else self.actor.sample(x, self.torch_rng)[0]
         if self.config.action_candidates:
