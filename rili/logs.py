@@ -42,8 +42,9 @@ class RunLog:
         with open(self.path, newline="") as f:
             reader = csv.DictReader(f)
             rows = list(reader)
+            columns = reader.fieldnames  # None for an empty file: a run killed before its first flush wrote nothing
         keep = [r for r in rows if r.get("interaction", "").isdigit() and int(r["interaction"]) <= resume_at]
-        if len(keep) == len(rows) and reader.fieldnames == COLUMNS:
+        if len(keep) == len(rows) and columns == COLUMNS:
             return  # (a log from an older version, with fewer columns, is rewritten with these)
         lines = [",".join(COLUMNS)] + [",".join(str(r.get(c, "")) for c in COLUMNS) for r in keep]
         atomic_write_text(self.path, "\n".join(lines) + "\n")

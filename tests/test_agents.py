@@ -279,6 +279,20 @@ def test_a_killed_run_resumes_and_ends_where_an_uninterrupted_run_would(tmp_path
     assert [int(r.split(",")[0]) for r in rows[1:]] == list(range(1, 21))  # nothing lost, nothing twice
 
 
+def test_a_log_left_empty_by_a_killed_run_is_started_again(tmp_path):
+    """A run killed before its log's first flush leaves an empty progress.csv (the header still buffered):
+    resuming writes the header and the rows from the checkpoint on."""
+    from rili.logs import COLUMNS, RunLog
+
+    (tmp_path / "progress.csv").write_text("")
+    log = RunLog(tmp_path, resume_at=0, tensorboard=False)
+    log.write({"interaction": 1, "partner": "dynamics1", "cost": 5.0, "seconds": 0.1})
+    log.close()
+    rows = (tmp_path / "progress.csv").read_text().splitlines()
+    assert rows[0] == ",".join(COLUMNS) and rows[1].startswith("1,dynamics1,5.0,0.1")
+    assert len(rows) == 2
+
+
 def _same_weights(a, b) -> bool:
     return all(torch.equal(x, y) for m, n in zip(a.modules().values(), b.modules().values())
                for x, y in zip(m.state_dict().values(), n.state_dict().values()) if isinstance(x, torch.Tensor))
