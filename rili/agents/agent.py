@@ -200,10 +200,7 @@ class Agent:
         self._started = False  # whether the current stream has begun (env reset with the stream's seed)
         self._random_interaction = False  # random_interactions: the interaction under way is played at random
         if cfg.action_candidates:  # the mean action's candidates: fixed by the seed, not drawn from the agent's streams
-            self._box_low = torch.as_tensor(self.action_low, dtype=torch.float32)
-            self._box_high = torch.as_tensor(self.action_high, dtype=torch.float32)
-            unit = torch.rand(cfg.action_candidates, self.act_dim, generator=torch.Generator().manual_seed(self.seed))
-            self._fixed_candidates = (self._box_low + (self._box_high - self._box_low) * unit).to(dev)
+            self._fixed_candidates = self._uniform_actions(torch.Generator().manual_seed(self.seed))
         self._stream_seed = self.seed  # the seed the current stream's first reset uses
 
     # ----------------------------------------------------------------- acting
@@ -242,14 +239,16 @@ class Agent:
 
     def _best_candidate(self, x: torch.Tensor, a: torch.Tensor, fixed: bool) -> torch.Tensor:
         """``action_candidates``: of ``a`` (1, A) and the candidate actions, the one the critics value most."""
-        if fixed:
-            candidates = self._fixed_candidates
-        else:
-            unit = torch.rand(self.config.action_candidates, self.act_dim, generator=self.torch_rng)
-            candidates = (self._box_low + (self._box_high - self._box_low) * unit).to(self.device)
+        candidates = self._fixed_candidates if fixed else self._uniform_actions(self.torch_rng)
         options = torch.cat([a, candidates])
         q = self.critic(x.expand(len(options), -1), options).amin(0)
         return options[q.argmax()].unsqueeze(0)
+
+    def _uniform_actions(self, generator: torch.Generator) -> torch.Tensor:
+        """``action_candidates`` actions drawn uniformly from the action box, (N, A)."""
+        low, high = (torch.as_tensor(b, dtype=torch.float32) for b in (self.action_low, self.action_high))
+        unit = torch.rand(self.config.action_candidates, self.act_dim, generator=generator)
+        return (low + (high - low) * unit).to(self.device)
 
     def training_policy(self) -> str:
         """How the agent acts while it learns: ``"random"`` during warmup (and in the interactions that
