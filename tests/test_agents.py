@@ -367,6 +367,26 @@ def test_random_interactions_are_drawn_per_interaction_after_warmup():
         make_config("rili", random_interactions=1.5)
 
 
+def test_random_when_failing_plays_at_random_only_after_an_interaction_worse_than_the_recent_mean():
+    """``random_when_failing``: the random interactions follow only an interaction whose reward fell below the
+    mean of the last 100 (a partner the policy does not serve yet), never one at or above it."""
+    buf = InteractionBuffer(5, horizon=2, obs_dim=2, act_dim=1, strategy_dim=2, reward_scale=1.0)
+    fill_buffer(buf, 8)  # the buffer wraps: it keeps interactions 3 .. 7, each of reward 2 i
+    assert buf.newest_returns(3).tolist() == [10.0, 12.0, 14.0]
+    assert buf.newest_returns(100).tolist() == [6.0, 8.0, 10.0, 12.0, 14.0]
+
+    agent = Agent("tower", "oracle", seed=0, random_interactions=1.0, random_when_failing=True, **TINY)
+    obs, info = agent.reset()
+    for reward, expected in ((0.0, "sample"), (0.0, "sample"), (-400.0, "random"), (0.0, "sample"),
+                             (-200.0, "random"), (-100.0, "sample")):  # -100: above the six's mean, -117
+        record = agent.run_interaction(agent.env, obs, info, agent.next_latent(info))
+        record.rewards[:] = reward
+        agent.buffer.add(record)
+        agent.interactions_done = max(agent.interactions_done + 1, TINY["warmup"])
+        obs, info = agent.reset()
+        assert agent.training_policy() == expected, reward
+
+
 def test_action_candidates_act_with_the_action_the_critics_value_most(tmp_path):
     """``action_candidates``: the action is the one the critics value most among the policy's and N uniform ones,
     a fixed set for the mean action (evaluation stays deterministic, a saved agent acts the same), fresh ones when

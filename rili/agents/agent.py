@@ -38,6 +38,7 @@ from rili.io import atomic_torch_save
 
 CHECKPOINT_FORMAT = "rili-checkpoint-v1"
 PROBE_EVERY = 100  # interactions between measurements of the latent probe while training
+FAILING_WINDOW = 100  # random_when_failing: the training interactions an interaction's reward is compared with
 
 
 def n_step_targets(rewards: torch.Tensor, v_next: torch.Tensor, gamma: float, n: int) -> torch.Tensor:
@@ -326,9 +327,15 @@ class Agent:
 
     def reset(self) -> tuple[np.ndarray, dict]:
         """Start the agent's next interaction: ``env.reset()``, seeded at the first of a stream
-        (and, with ``random_interactions``, draw whether it is played at random)."""
-        p = self.config.random_interactions
-        self._random_interaction = bool(p) and self.interactions_done >= self.config.warmup and self.rng.random() < p
+        (and, with ``random_interactions``, draw whether it is played at random; with ``random_when_failing``, only
+        after an interaction whose reward fell below the mean of the last ``FAILING_WINDOW``)."""
+        cfg = self.config
+        p = cfg.random_interactions
+        draw = bool(p) and self.interactions_done >= cfg.warmup
+        if draw and cfg.random_when_failing:  # only after an interaction worse than the recent ones on average
+            returns = self.buffer.newest_returns(FAILING_WINDOW)
+            draw = len(returns) > 0 and bool(returns[-1] < returns.mean())
+        self._random_interaction = draw and self.rng.random() < p
         if not self._started:
             self.buffer.start_stream()
             self._started = True

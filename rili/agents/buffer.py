@@ -104,6 +104,12 @@ class InteractionBuffer:
             out[k - 1 - j] = self.features[(self.total - 1 - j) % self.capacity]
         return out
 
+    def newest_returns(self, n: int) -> torch.Tensor:
+        """The summed rewards of the newest ``n`` interactions (fewer if the buffer holds fewer), oldest first."""
+        n = min(n, len(self))
+        slots = torch.arange(self.total - n, self.total) % self.capacity
+        return self.rewards[slots].sum(-1)
+
     def can_sample(self) -> bool:
         return self._valid_starts() is not None
 

@@ -105,6 +105,10 @@ class AgentConfig:
             random actions all the same (decided as it starts). Where the best action is one of a few orders
             (Tower's pushes) the policy's noise only tries orders near its own, and an order never tried is one
             the critic cannot know. 0: the paper's.
+        random_when_failing: ``random_interactions`` applies only to an interaction that follows one whose reward fell
+            below the mean of the last 100 training interactions' (a partner the policy does not serve
+            yet): a partner met rarely in training (a Tower builder met in 2 % of the stream) then gets its random tries
+            at that rate, and those the policy already serves get none. False: every interaction, as drawn.
         action_candidates: where positive, the agent acts with the action its critics value most (the smaller of the
             two) among the policy's own (its mean, or its sample while it trains) and this many uniformly random
             actions: a fixed set for the mean action, so that evaluation stays deterministic, fresh ones for each
@@ -151,6 +155,7 @@ class AgentConfig:
     reward_scale: float = 0.01
     warmup: int = 20
     random_interactions: float = 0.0
+    random_when_failing: bool = False
     action_candidates: int = 0
     updates_per_step: float = 1.0
     min_updates_per_interaction: float = 0.0
