@@ -403,10 +403,10 @@ def test_action_candidates_act_with_the_action_the_critics_value_most(tmp_path):
     x = agent._policy_input(torch.as_tensor(obs, dtype=torch.float32), 0, z, 0.0)
     mean = agent.actor.mean_action(x).detach()
     agent.save(tmp_path / "a.pt")
-    np.testing.assert_array_equal(Agent.load(tmp_path / "a.pt")._fixed_candidates.numpy(),
-                                  agent._fixed_candidates.numpy())
+    np.testing.assert_array_equal(Agent.load(tmp_path / "a.pt").fixed_candidates().numpy(),
+                                  agent.fixed_candidates().numpy())
     agent.critic = Prefers()
-    options = torch.cat([mean, agent._fixed_candidates])
+    options = torch.cat([mean, agent.fixed_candidates()])
     nearest = options[(options - target).square().sum(-1).argmin()]
     np.testing.assert_allclose(agent.predict(obs, 0, z), nearest.numpy(), rtol=1e-6)
     assert not np.allclose(agent.predict(obs, 0, z), mean[0].numpy())

@@ -200,8 +200,7 @@ class Agent:
         self._update_credit = 0.0
         self._started = False  # whether the current stream has begun (env reset with the stream's seed)
         self._random_interaction = False  # random_interactions: the interaction under way is played at random
-        if cfg.action_candidates:  # the mean action's candidates: fixed by the seed, not drawn from the agent's streams
-            self._fixed_candidates = self._uniform_actions(torch.Generator().manual_seed(self.seed))
+        self._candidates: torch.Tensor | None = None  # action_candidates: the mean action's (fixed_candidates)
         self._stream_seed = self.seed  # the seed the current stream's first reset uses
 
     # ----------------------------------------------------------------- acting
@@ -240,10 +239,17 @@ class Agent:
 
     def _best_candidate(self, x: torch.Tensor, a: torch.Tensor, fixed: bool) -> torch.Tensor:
         """``action_candidates``: of ``a`` (1, A) and the candidate actions, the one the critics value most."""
-        candidates = self._fixed_candidates if fixed else self._uniform_actions(self.torch_rng)
+        candidates = self.fixed_candidates() if fixed else self._uniform_actions(self.torch_rng)
         options = torch.cat([a, candidates])
         q = self.critic(x.expand(len(options), -1), options).amin(0)
         return options[q.argmax()].unsqueeze(0)
+
+    def fixed_candidates(self) -> torch.Tensor:
+        """``action_candidates``' set for the mean action, (N, A): fixed by the agent's seed and N, not drawn from its
+        random streams, so that evaluation stays deterministic and a saved agent acts the same."""
+        if self._candidates is None or len(self._candidates) != self.config.action_candidates:
+            self._candidates = self._uniform_actions(torch.Generator().manual_seed(self.seed))
+        return self._candidates
 
     def _uniform_actions(self, generator: torch.Generator) -> torch.Tensor:
         """``action_candidates`` actions drawn uniformly from the action box, (N, A)."""

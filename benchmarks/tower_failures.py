@@ -1,0 +1,70 @@
+"""Why a trained Tower agent fails a builder: what its buffer holds, what it believes, what it pushes.
+
+    python benchmarks/recipe_screen.py tower rili 3000 --seed 3 --recipe default --save tower-s3.pt
+    python benchmarks/tower_failures.py tower-s3.pt [--candidates 64 1024]
+
+prints, per trained builder: the training interactions with it in the agent's buffer and how many built the
+target tower (reward 0); then, from an evaluation as ``rili evaluate`` plays it (mean action, no switching, 190
+interactions, seed 12345), its mean cost, the types its belief ranks first after the first 10 interactions, and the
+orders it pushes (blocks from closest to farthest, whether every gap exceeds the builder's closeness, the cost).
+With ``--candidates N ...`` it evaluates again acting with the best of the policy's action and N uniform ones by its
+critics (``action_candidates``), without training: whether the critic already knows a better order.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+
+import numpy as np
+
+from rili.agents import Agent
+from rili.envs.tower import DEFAULT_CLOSENESS
+
+EVAL_SEED, EVAL_INTERACTIONS, SETTLE = 12345, 190, 10
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("checkpoint")
+    parser.add_argument("--candidates", type=int, nargs="*", default=[])
+    args = parser.parse_args()
+    agent = Agent.load(args.checkpoint)
+    if agent.env_name != "rili/Tower-v0":
+        raise SystemExit(f"{args.checkpoint} is an agent for {agent.env_name}, not Tower")
+    buf, n = agent.buffer, len(agent.buffer)
+    partners, returns = buf.partners[:n].numpy(), buf.rewards[:n].sum(-1).numpy()
+    for index, name in enumerate(buf.partner_names):
+        met = partners == index
+        print(f"{name:13s} met {met.sum():5d} times in training, built right {(returns[met] == 0).sum():4d}")
+
+    records = []
+    play = agent.run_interaction
+
+    def recorded(*a, **k):
+        records.append(play(*a, **k))
+        return records[-1]
+
+    agent.run_interaction = recorded
+    for partner in agent.env.default_partners:
+        records.clear()
+        result = agent.rollout(agent.make_env(partner), EVAL_INTERACTIONS, seed=EVAL_SEED)
+        beliefs = np.array(result["latents"]).reshape(EVAL_INTERACTIONS, -1)[SETTLE:]
+        orders = collections.Counter()
+        for record in records[SETTLE:]:
+            pushes = record.actions[0]
+            spaced = bool(np.diff(np.sort(pushes)).min() > DEFAULT_CLOSENESS)
+            orders[(tuple(int(b) for b in np.argsort(-pushes)), spaced, int(record.cost))] += 1
+        first = collections.Counter(beliefs.argmax(-1).tolist()).most_common(3)
+        print(f"{partner:13s} cost {np.mean(result['costs']):6.1f}  belief's first type {dict(first)}  "
+              f"pushes (order, spaced, cost): {orders.most_common(3)}")
+    agent.run_interaction = play
+    for count in args.candidates:
+        agent.config.action_candidates = count
+        costs = {p: round(r["mean_cost"], 1) for p, r in
+                 agent.evaluate(interactions=EVAL_INTERACTIONS, seed=EVAL_SEED).items()}
+        print(f"with {count} candidate actions: {costs}")
+
+
+if __name__ == "__main__":
+    main()
