@@ -106,9 +106,9 @@ class AgentConfig:
             (Tower's pushes) the policy's noise only tries orders near its own, and an order never tried is one
             the critic cannot know. 0: the paper's.
         random_when_failing: ``random_interactions`` applies only to an interaction that follows one whose reward fell
-            below the mean of the last 100 training interactions' (a partner the policy does not serve
-            yet): a partner met rarely in training (a Tower builder met in 2 % of the stream) then gets its random tries
-            at that rate, and those the policy already serves get none. False: every interaction, as drawn.
+            below the mean of the last 100 training interactions' (a partner the policy does not serve yet): a partner
+            met rarely in training (a Tower builder met in 2 % of the stream) then gets its random tries at that rate,
+            and the partners the policy already serves get none. False: every interaction may be drawn.
         action_candidates: where positive, the agent acts with the action its critics value most (the smaller of the
             two) among the policy's own (its mean, or its sample while it trains) and this many uniformly random
             actions: a fixed set for the mean action, so that evaluation stays deterministic, fresh ones for each
