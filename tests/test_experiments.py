@@ -342,6 +342,9 @@ def test_learning_curves_end_to_end(smoke_dir):
     from rili.experiments.common import make_context
     from rili.experiments.learning_curves import report
 
+    killed = smoke_dir / "runs" / "learning-curves" / "circle-rili-paper-s1"  # stopped before its log's first row
+    killed.mkdir()
+    (killed / "progress.csv").touch()
     partial = report(smoke, 2, make_context("learning-curves", "smoke", smoke_dir / "partial", smoke_dir / "runs"),
                      envs=["circle"])
     assert set(pd.read_csv(partial["csv"])["seed"]) == {0}

@@ -113,9 +113,10 @@ class CurveTask:
 
 def training_seconds(run_dir: Path) -> dict[int, float]:
     """Training wall time up to each interaction, from the per-interaction seconds in
-    ``progress.csv`` (a resumed run's log keeps exactly the rows of the interactions kept)."""
+    ``progress.csv`` (a resumed run's log keeps exactly the rows of the interactions kept); none for a run killed
+    before its log's first row was written (an empty file)."""
     log = run_dir / "progress.csv"
-    if not log.exists():
+    if not log.exists() or log.stat().st_size == 0:
         return {}
     frame = pd.read_csv(log, usecols=["interaction", "seconds"])
     return dict(zip(frame["interaction"].astype(int), frame["seconds"].cumsum().astype(float)))
