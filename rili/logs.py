@@ -28,8 +28,9 @@ class RunLog:
         new = not self.path.exists()
         self._file = open(self.path, "a", newline="")
         self._csv = csv.DictWriter(self._file, fieldnames=COLUMNS, extrasaction="ignore")
-        if new:
+        if new:  # on disk at once: a run killed before its first flush still leaves a log with its columns
             self._csv.writeheader()
+            self._file.flush()
         self._tb = None
         if tensorboard:
             from torch.utils.tensorboard import SummaryWriter

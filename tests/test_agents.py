@@ -291,6 +291,10 @@ def test_a_log_left_empty_by_a_killed_run_is_started_again(tmp_path):
     rows = (tmp_path / "progress.csv").read_text().splitlines()
     assert rows[0] == ",".join(COLUMNS) and rows[1].startswith("1,dynamics1,5.0,0.1")
     assert len(rows) == 2
+    # a new log has its header on disk before any row is flushed, so a run killed that early leaves a readable log
+    fresh = RunLog(tmp_path / "fresh", tensorboard=False)
+    assert (tmp_path / "fresh" / "progress.csv").read_text().strip() == ",".join(COLUMNS)
+    fresh.close()
 
 
 def _same_weights(a, b) -> bool:

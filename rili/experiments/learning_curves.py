@@ -114,7 +114,7 @@ class CurveTask:
 def training_seconds(run_dir: Path) -> dict[int, float]:
     """Training wall time up to each interaction, from the per-interaction seconds in
     ``progress.csv`` (a resumed run's log keeps exactly the rows of the interactions kept); none for a run killed
-    before its log's first row was written (an empty file)."""
+    before its log's first row was written (an empty file, as versions before the header's flush left it)."""
     log = run_dir / "progress.csv"
     if not log.exists() or log.stat().st_size == 0:
         return {}
