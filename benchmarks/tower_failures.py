@@ -38,27 +38,17 @@ def main() -> None:
         met = partners == index
         print(f"{name:13s} met {met.sum():5d} times in training, built right {(returns[met] == 0).sum():4d}")
 
-    records = []
-    play = agent.run_interaction
-
-    def recorded(*a, **k):
-        records.append(play(*a, **k))
-        return records[-1]
-
-    agent.run_interaction = recorded
     for partner in agent.env.default_partners:
-        records.clear()
         result = agent.rollout(agent.make_env(partner), EVAL_INTERACTIONS, seed=EVAL_SEED)
         beliefs = np.array(result["latents"]).reshape(EVAL_INTERACTIONS, -1)[SETTLE:]
         orders = collections.Counter()
-        for record in records[SETTLE:]:
-            pushes = record.actions[0]
+        for played, cost in zip(result["actions"][SETTLE:], result["costs"][SETTLE:]):
+            pushes = played[0]
             spaced = bool(np.diff(np.sort(pushes)).min() > DEFAULT_CLOSENESS)
-            orders[(tuple(int(b) for b in np.argsort(-pushes)), spaced, int(record.cost))] += 1
+            orders[(tuple(int(b) for b in np.argsort(-pushes)), spaced, int(cost))] += 1
         first = collections.Counter(beliefs.argmax(-1).tolist()).most_common(3)
         print(f"{partner:13s} cost {np.mean(result['costs']):6.1f}  belief's first type {dict(first)}  "
               f"pushes (order, spaced, cost): {orders.most_common(3)}")
-    agent.run_interaction = play
     for count in args.candidates:
         agent.config.action_candidates = count
         costs = {p: round(r["mean_cost"], 1) for p, r in

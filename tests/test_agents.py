@@ -494,3 +494,18 @@ def test_files_written_atomically_get_the_usual_mode(tmp_path):
     os.umask(mask)
     assert stat.S_IMODE(os.stat(path).st_mode) == 0o666 & ~mask
     assert path.read_text() == "a,b\n" and not list(tmp_path.glob(".*.tmp"))
+
+
+def test_a_rollout_returns_the_actions_it_played():
+    """``rollout`` returns, per interaction, the (H, act) actions played with its costs (what benchmarks/tower_failures.py
+    reads): replaying them open loop from the same seed gives the same costs."""
+    agent = Agent("circle", "rili", seed=0, **TINY)
+    result = agent.rollout(agent.make_env("dynamics1"), 3, seed=7)
+    assert [a.shape for a in result["actions"]] == [(agent.horizon, agent.act_dim)] * 3
+    env, replayed = agent.make_env("dynamics1"), []
+    obs, info = env.reset(seed=7)
+    for i, actions in enumerate(result["actions"]):
+        if i:
+            obs, info = env.reset()
+        replayed.append(agent.run_interaction(env, obs, info, None, lambda o, t, a=actions: a[t]).cost)
+    np.testing.assert_allclose(replayed, result["costs"])

@@ -669,10 +669,10 @@ class Agent:
                 policy: str = "mean", render: bool = False) -> dict[str, list]:
         """Play ``interactions`` interactions in ``env`` from a fresh history, learning nothing.
 
-        Returns ``{"costs", "partners", "latents", "strategies"}`` per interaction (z and the true
-        strategy it should know), and ``"frames"`` if ``render``."""
+        Returns ``{"costs", "partners", "latents", "strategies", "actions"}`` per interaction (z, the true
+        strategy it should know, the (H, act) actions played), and ``"frames"`` if ``render``."""
         history: deque[torch.Tensor] = deque(maxlen=self.config.history)
-        costs, partners, latents, strategies = [], [], [], []
+        costs, partners, latents, strategies, actions = [], [], [], [], []
         frames: list | None = [] if render else None
         obs, info = env.reset(seed=seed)
         for i in range(interactions):
@@ -690,7 +690,9 @@ class Agent:
             partners.append(record.partner)
             latents.append(z.cpu().numpy())
             strategies.append(np.asarray(record.strategy, dtype=np.float64))
-        result = {"costs": costs, "partners": partners, "latents": latents, "strategies": strategies}
+            actions.append(record.actions)
+        result = {"costs": costs, "partners": partners, "latents": latents, "strategies": strategies,
+                  "actions": actions}
         if frames is not None:
             result["frames"] = frames
         return result
