@@ -292,7 +292,23 @@ def test_new_partner_end_to_end(smoke_dir):
     counts = frame.groupby(["env", "method", "run"]).size()
     assert len(counts) == 3 * len(METHODS) * smoke.adapt_runs
     assert (counts == smoke.adapt_interactions).all()
-    assert "One-way ANOVA across methods" in analyse_csv(paths["csv"])
+    report = analyse_csv(paths["csv"])
+    assert "One-way ANOVA across methods" in report and "| within 10% at | stays from |" in report
+
+
+def test_within_tolerance_finds_where_the_running_mean_reaches_and_stays_near_the_end():
+    from rili.experiments.new_partner import within_tolerance
+
+    # -1000 for 40 interactions, then -500: the 10-interaction mean is -550 (within 10 %) at 49, with one -1000
+    # left in its window, and stays.
+    assert within_tolerance(np.r_[np.full(40, -1000.0), np.full(60, -500.0)], late=20) == (49, 49)
+    # Flat from the start: at the first full window.
+    assert within_tolerance(np.full(30, -100.0), late=5) == (10, 10)
+    # Inside for a while, out again, then in: it first reaches at 10, and stays from 59.
+    dip = np.r_[np.full(30, -500.0), np.full(20, -1000.0), np.full(50, -500.0)]
+    assert within_tolerance(dip, late=20) == (10, 59)
+    # Far from its end until the end (a jump in the last interactions): never.
+    assert within_tolerance(np.r_[np.full(95, -1000.0), np.full(5, -100.0)], late=5) == (None, None)
 
 
 @pytest.mark.slow

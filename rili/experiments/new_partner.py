@@ -103,6 +103,29 @@ def run(budget: Budget, seeds: int, ctx: Context, command: str = "") -> dict[str
     return {"csv": ctx.out / f"{NAME}.csv", "stats": ctx.out / "stats.md"}
 
 
+SETTLE_WINDOW = 10
+SETTLE_TOLERANCE = 0.1
+
+
+def within_tolerance(curve: np.ndarray, late: int, window: int = SETTLE_WINDOW,
+                     tolerance: float = SETTLE_TOLERANCE) -> tuple[int | None, int | None]:
+    """When the ``window``-interaction running mean of ``curve`` comes within ``tolerance`` (a fraction) of the
+    mean of its last ``late`` interactions (issue 13's measure: within 10 % of the final reward in under 50
+    interactions): the first interaction (1-based) where it is, and the first from which on it stays so. Either
+    is None where there is none (it never comes within, or it is outside again at the end). Interactions before
+    the first full window count as outside.
+    """
+    curve = np.asarray(curve, dtype=float)
+    final = curve[-late:].mean()
+    inside = np.abs(running_mean(curve, window) - final) <= tolerance * abs(final)
+    inside[: min(window, len(curve)) - 1] = False
+    first = int(np.argmax(inside)) + 1 if inside.any() else None
+    if not inside[-1]:
+        return first, None
+    outside = np.flatnonzero(~inside)
+    return first, int(outside[-1]) + 2 if len(outside) else 1
+
+
 def _windows(n: int) -> tuple[int, int]:
     """Lengths of the early and late windows summarised: a fifth of the run each (at least 1)."""
     w = max(1, n // 5)
@@ -110,17 +133,20 @@ def _windows(n: int) -> tuple[int, int]:
 
 
 def analyse(frame: pd.DataFrame) -> str:
-    """Markdown: per env and method the mean reward early and late (mean ± std over runs), and a
-    one-way ANOVA across methods on each run's late mean (runs are independent), with Welch
-    t-tests of RILI-Transfer against each other method (Holm)."""
+    """Markdown: per env and method the mean reward early and late (mean ± std over runs), when the mean
+    curve over runs comes within 10 % of its end (:func:`within_tolerance`), and a one-way ANOVA across
+    methods on each run's late mean (runs are independent), with Welch t-tests of RILI-Transfer against each other method (Holm)."""
     from scipy import stats as sps
 
     out = []
     n = int(frame["interaction"].max())
     early, late = _windows(n)
     out.append(f"## Reward per interaction, first {early} and last {late} interactions (mean ± std over runs)\n")
-    out.append("| env | method | runs | first | last | all |")
-    out.append("|---|---|---:|---:|---:|---:|")
+    out.append(f"The last two columns: the first interaction where the {SETTLE_WINDOW}-interaction running mean of the "
+               f"runs' mean curve is within {SETTLE_TOLERANCE:.0%} of its last {late} interactions' mean, and the "
+               f"first from which on it stays so.\n")
+    out.append(f"| env | method | runs | first | last | all | within {SETTLE_TOLERANCE:.0%} at | stays from |")
+    out.append("|---|---|---:|---:|---:|---:|---:|---:|")
     anovas, tests = {}, []
     for env in [e for e in ENVS if e in set(frame["env"])]:
         sub = frame[frame["env"] == env]
@@ -130,7 +156,9 @@ def analyse(frame: pd.DataFrame) -> str:
             first, last, whole = runs[:, :early].mean(1), runs[:, -late:].mean(1), runs.mean(1)
             late_means[method] = last
             fmt = lambda v: f"{v.mean():.1f} ± {v.std(ddof=1) if len(v) > 1 else 0.0:.1f}"  # noqa: E731
-            out.append(f"| {env} | {LABELS[method]} | {len(runs)} | {fmt(first)} | {fmt(last)} | {fmt(whole)} |")
+            reached, stays = (("never" if i is None else i) for i in within_tolerance(runs.mean(0), late))
+            out.append(f"| {env} | {LABELS[method]} | {len(runs)} | {fmt(first)} | {fmt(last)} | {fmt(whole)} "
+                       f"| {reached} | {stays} |")
         if len(late_means) >= 2 and min(len(v) for v in late_means.values()) >= 2:
             per_run = pd.DataFrame([{"method": m, "reward": v} for m, vals in late_means.items() for v in vals])
             anovas[f"{env}: last {late}, subjects = runs"] = stats.oneway_anova(per_run, "reward", "method")
