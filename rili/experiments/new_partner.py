@@ -135,7 +135,8 @@ def _windows(n: int) -> tuple[int, int]:
 def analyse(frame: pd.DataFrame) -> str:
     """Markdown: per env and method the mean reward early and late (mean ± std over runs), when the mean
     curve over runs comes within 10 % of its end (:func:`within_tolerance`), and a one-way ANOVA across
-    methods on each run's late mean (runs are independent), with Welch t-tests of RILI-Transfer against each other method (Holm)."""
+    methods on each run's late mean (runs are independent), with Welch t-tests of RILI-Transfer against
+    each other method (Holm)."""
     from scipy import stats as sps
 
     out = []
