@@ -257,6 +257,13 @@ class Agent:
         unit = torch.rand(self.config.action_candidates, self.act_dim, generator=generator)
         return (low + (high - low) * unit).to(self.device)
 
+    @property
+    def updates_per_interaction(self) -> float:
+        """Gradient updates per interaction once training has begun: ``updates_per_step`` x H, at least
+        ``min_updates_per_interaction`` (a fraction is carried over to the next interaction)."""
+        cfg = self.config
+        return max(cfg.updates_per_step * self.horizon, cfg.min_updates_per_interaction)
+
     def training_policy(self) -> str:
         """How the agent acts while it learns: ``"random"`` during warmup (and in the interactions that
         ``random_interactions`` draws), ``"sample"`` otherwise."""
@@ -376,7 +383,7 @@ class Agent:
         self.interactions_done += 1
         if self.interactions_done <= cfg.warmup or not self.buffer.can_sample():
             return 0
-        self._update_credit += max(cfg.updates_per_step * self.horizon, cfg.min_updates_per_interaction)
+        self._update_credit += self.updates_per_interaction
         n = int(self._update_credit)
         self._update_credit -= n
         if n and self.updates_done == 0 and self.types and cfg.latent_type_spread:

@@ -57,7 +57,9 @@ class TransferConfig:
         epsilon: probability of a uniformly drawn bank trajectory at the first interaction.
         explore_interactions: epsilon decays linearly to 0 over this many interactions.
         latent_updates: Equation 1 steps after each interaction (``None``: the agent's
-            ``updates_per_step`` x horizon, RILI's own ratio).
+            ``updates_per_step`` x horizon, RILI's own ratio without its ``min_updates_per_interaction``
+            floor: with the floor, 10 on Tower and at the quick budget, the user study lost on its trained
+            builders; docs/results.md, experiment 2).
         replay: fraction of each Equation 1 batch drawn from the original partners' buffer
             (0: the paper's procedure, the new partner's interactions alone; 0.5 is more robust
             at small training budgets, see the module docstring).

@@ -231,7 +231,7 @@ class AgentLearner(Learner):
     person's seed: sessions with different seeds explore differently, and no history leaks in
     from training). It acts by its training policy (:meth:`Agent.act`, sampling) under the z
     its encoder predicts from the person's last k interactions, and :meth:`Agent.observe`
-    stores each interaction in its buffer and takes ``updates_per_step`` x H full updates.
+    stores each interaction in its buffer and takes its full updates (:attr:`Agent.updates_per_interaction`).
     """
 
     def __init__(self, agent: Agent, seed: int = 0) -> None:
