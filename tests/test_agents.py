@@ -391,6 +391,39 @@ def test_random_when_failing_plays_at_random_only_after_an_interaction_worse_tha
         assert agent.training_policy() == expected, reward
 
 
+def test_balanced_types_draw_a_rare_type_as_often_as_a_common_one():
+    """``balanced_types``: a batch comes from a pool of BALANCE_POOL batches, each window weighted by one over how
+    many of the pool's windows the belief gives the same first type; without it, uniform (the buffer's own draw)."""
+    from rili.agents.agent import BALANCE_POOL
+
+    class Belief(torch.nn.Module):  # names type 1 for a window whose interaction n has reward 0, else type 0
+        def forward(self, window):
+            rare = (window[:, -1, -1] == 0).float()
+            return torch.stack([1 - rare, rare, torch.zeros_like(rare)], -1)
+
+    options = dict(TINY, latent_types=3, batch_size=20, buffer_size=1000)
+    counts = {}
+    for balanced in (False, True):
+        agent = Agent("tower", "rili", seed=0, balanced_types=balanced, **options)
+        obs, info = agent.reset()
+        for i in range(400):  # one interaction in ten built right (reward 0), the others -400
+            record = agent.run_interaction(agent.env, obs, info, agent.next_latent(info))
+            record.rewards[:] = 0.0 if i % 10 == 0 else -400.0
+            agent.buffer.add(record)
+            obs, info = agent.reset()
+        agent.encoder = Belief()
+        uniform = agent.buffer.sample(20, agent.config.history, np.random.default_rng(1))
+        agent.rng = np.random.default_rng(1)
+        batches = [agent.sample_windows() for _ in range(200)]
+        counts[balanced] = np.mean([(w.rewards[:, -1] == 0).float().mean() for w in batches])
+        if not balanced:
+            assert torch.equal(batches[0].index, uniform.index)  # the buffer's own draw, unchanged
+    assert 0.05 < counts[False] < 0.15  # about the stream's one in ten
+    # The pool of 80 holds about 8 rare windows, weighing as much as the 72 others together: a batch of 20 takes
+    # most of them (a third of the batch, measured 0.33), three times the stream's share.
+    assert BALANCE_POOL == 4 and 0.25 < counts[True] < 0.45
+
+
 def test_action_candidates_act_with_the_action_the_critics_value_most(tmp_path):
     """``action_candidates``: the action is the one the critics value most among the policy's and N uniform ones,
     a fixed set for the mean action (evaluation stays deterministic, a saved agent acts the same), fresh ones when

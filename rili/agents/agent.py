@@ -16,6 +16,7 @@ as an input, n-step targets, a slowly moving encoder for the policy); ``evaluate
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import os
 import pickle
@@ -38,6 +39,7 @@ from rili.io import atomic_torch_save
 
 CHECKPOINT_FORMAT = "rili-checkpoint-v1"
 PROBE_EVERY = 100  # interactions between measurements of the latent probe while training
+BALANCE_POOL = 4  # balanced_types: each batch is drawn from a pool of this many batches' windows
 FAILING_WINDOW = 100  # random_when_failing: the training interactions an interaction's reward is compared with
 
 
@@ -582,10 +584,25 @@ class Agent:
             x_next.append(torch.cat([seen[:, :-1], torch.zeros(b, 1, device=dev)], dim=1).unsqueeze(-1))
         return torch.cat(x, dim=-1).reshape(b * h, -1), torch.cat(x_next, dim=-1).reshape(b * h, -1)
 
+    def sample_windows(self) -> Windows:
+        """An update's batch of windows from the buffer: uniformly, or with ``balanced_types`` (where z is a belief
+        over types) drawn without replacement from a pool of ``BALANCE_POOL`` batches' windows, each weighted by
+        one over the number of the pool's windows whose belief (over the whole window) names the same type first."""
+        cfg = self.config
+        if not (cfg.balanced_types and self.types):
+            return self.buffer.sample(cfg.batch_size, cfg.history, self.rng)
+        pool = self.buffer.sample(BALANCE_POOL * cfg.batch_size, cfg.history, self.rng)
+        with torch.no_grad():
+            types = self.encoder(pool.window.to(self.device)).argmax(-1).cpu().numpy()
+        weights = 1.0 / np.bincount(types)[types]
+        chosen = torch.from_numpy(np.sort(self.rng.choice(len(types), cfg.batch_size, replace=False,
+                                                          p=weights / weights.sum())))
+        return Windows(**{f.name: getattr(pool, f.name)[chosen] for f in dataclasses.fields(Windows)})
+
     def _update(self) -> dict[str, torch.Tensor]:
         """One gradient update on a batch of windows of k + 1 consecutive interactions."""
         cfg, h, dev = self.config, self.horizon, self.device
-        w = self.buffer.sample(cfg.batch_size, cfg.history, self.rng)
+        w = self.sample_windows()
         b = cfg.batch_size
         actions, rewards = w.actions.to(dev), w.rewards.to(dev) * cfg.reward_scale
         stats: dict[str, torch.Tensor] = {}

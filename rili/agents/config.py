@@ -96,6 +96,10 @@ class AgentConfig:
         latent_type_noise: the standard deviation (in scaled reward units) of each type's reward model around its
             prediction: how sharply one interaction's rewards move the belief, and how softly the windows are shared
             among the types while they learn.
+        balanced_types: where z is a belief over types, each update's windows are drawn so that every type the
+            belief names counts about the same (:meth:`~rili.agents.agent.Agent.sample_windows`): a partner met in
+            5 % of the training stream (a Tower builder) is then learned from as often as the others, not 5 % of
+            the time. False: uniformly over the buffer.
         latent_type_spread: the type heads start as constant predictions spread evenly over the rewards in the
             buffer when updates begin (their output biases), so that each window first goes to the head nearest its
             reward level and the heads break their symmetry at once. False: every head starts near the same value.
@@ -152,6 +156,7 @@ class AgentConfig:
     latent_types: int = 0
     latent_type_noise: float = 1.0
     latent_type_spread: bool = False
+    balanced_types: bool = False
     reward_scale: float = 0.01
     warmup: int = 20
     random_interactions: float = 0.0

@@ -209,7 +209,7 @@ class Population:
         """One gradient update of every member (:meth:`Agent._update`, batched): (S,) statistics."""
         lead, cfg, dev, members = self.members[0], self.config, self.device, self.members
         b, h, s = cfg.batch_size, lead.horizon, len(members)
-        sampled = [m.buffer.sample(b, cfg.history, m.rng) for m in members]
+        sampled = [m.sample_windows() for m in members]
         w = {f: torch.stack([getattr(x, f) for x in sampled]).to(dev) for f in BATCH_FIELDS}
         rewards = w["rewards"] * cfg.reward_scale
         p = self.params
