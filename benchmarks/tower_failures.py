@@ -1,25 +1,30 @@
 """Why a trained Tower agent fails a builder: what its buffer holds, what it believes, what it pushes.
 
     python benchmarks/recipe_screen.py tower rili 3000 --seed 3 --recipe default --save tower-s3.pt
-    python benchmarks/tower_failures.py tower-s3.pt [--candidates 64 1024]
+    python benchmarks/tower_failures.py tower-s3.pt [--candidates 64 1024] [--orders]
 
 prints, per trained builder: the training interactions with it in the agent's buffer and how many built the
 target tower (reward 0); then, from an evaluation as ``rili evaluate`` plays it (mean action, no switching, 190
 interactions, seed 12345), its mean cost, the types its belief ranks first after the first 10 interactions, and the
 orders it pushes (blocks from closest to farthest, whether every gap exceeds the builder's closeness, the cost).
 With ``--candidates N ...`` it evaluates again acting with the best of the policy's action and N uniform ones by its
-critics (``action_candidates``), without training: whether the critic already knows a better order.
+critics (``action_candidates``), without training: whether the critic already knows a better order. With
+``--orders`` it ranks the 24 push orders (spaced 0.3 apart) for each builder, under the belief after 60 evaluation
+interactions, by the critics and by the decoder's type heads weighted by that belief: where the order that builds the
+target tower stands, and the true reward of each one's first choice.
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
+import itertools
 
 import numpy as np
+import torch
 
 from rili.agents import Agent
-from rili.envs.tower import DEFAULT_CLOSENESS
+from rili.envs.tower import DEFAULT_CLOSENESS, FILL_ORDERS, build_tower, tower_reward
 
 EVAL_SEED, EVAL_INTERACTIONS, SETTLE = 12345, 190, 10
 
@@ -28,6 +33,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("checkpoint")
     parser.add_argument("--candidates", type=int, nargs="*", default=[])
+    parser.add_argument("--orders", action="store_true", help="rank the 24 push orders by critics and decoder")
     args = parser.parse_args()
     agent = Agent.load(args.checkpoint)
     if agent.env_name != "rili/Tower-v0":
@@ -54,6 +60,31 @@ def main() -> None:
         costs = {p: round(r["mean_cost"], 1) for p, r in
                  agent.evaluate(interactions=EVAL_INTERACTIONS, seed=EVAL_SEED).items()}
         print(f"with {count} candidate actions: {costs}")
+    if args.orders:
+        rank_orders(agent)
+
+
+def rank_orders(agent: Agent, interactions: int = 60) -> None:
+    """For each builder: the rank (0 = first) of the order that builds the target by the critics and by the decoder's
+    heads under the belief after ``interactions`` evaluation interactions, and the true reward of each one's best."""
+    orders = list(itertools.permutations(range(4)))
+    pushes = torch.tensor([[1.0 - 0.3 * order.index(block) for block in range(4)] for order in orders])
+    rng = np.random.default_rng(0)
+    target = agent.env.target
+    for partner in agent.env.default_partners:
+        true = np.array([tower_reward(build_tower(p.tolist(), FILL_ORDERS[partner], 0.0, rng), target)
+                         for p in pushes])
+        result = agent.rollout(agent.make_env(partner), interactions, seed=EVAL_SEED)
+        belief = torch.as_tensor(np.array(result["latents"]).reshape(interactions, -1)[-1], dtype=torch.float32)
+        critic = agent.action_values(np.zeros(agent.obs_dim), 0, belief, pushes).cpu().numpy()
+        with torch.no_grad():  # on Tower an interaction's state after its one step is the pushes themselves
+            heads = agent.decoder.type_rewards(Agent.decoder_input(pushes.unsqueeze(1), pushes.unsqueeze(1)))
+        decoder = (heads[:, 0, :] @ belief).numpy()
+        right = int(np.argmax(true))
+        print(f"{partner:13s} belief {float(belief.max()):.2f} on type {int(belief.argmax())}; the right order "
+              f"{orders[right]} ranks {int((critic > critic[right]).sum())} by the critics (their first choice "
+              f"builds {true[critic.argmax()] + 0.0:.0f}), {int((decoder > decoder[right]).sum())} by the decoder "
+              f"({true[decoder.argmax()] + 0.0:.0f})")
 
 
 if __name__ == "__main__":

@@ -446,6 +446,8 @@ def test_action_candidates_act_with_the_action_the_critics_value_most(tmp_path):
     options = torch.cat([mean, agent.fixed_candidates()])
     nearest = options[(options - target).square().sum(-1).argmin()]
     np.testing.assert_allclose(agent.predict(obs, 0, z), nearest.numpy(), rtol=1e-6)
+    values = agent.action_values(obs, 0, z, options)  # the smaller of the twins' values: Prefers' second, -1
+    np.testing.assert_allclose(values.numpy(), -(options - target).square().sum(-1).numpy() - 1.0, rtol=1e-6)
     assert not np.allclose(agent.predict(obs, 0, z), mean[0].numpy())
     assert agent.env.action_space.contains(agent.predict(obs, 0, z).astype(np.float32))
     sampled = [agent.predict(obs, 0, z, deterministic=False) for _ in range(3)]
@@ -542,3 +544,23 @@ def test_a_rollout_returns_the_actions_it_played():
             obs, info = env.reset()
         replayed.append(agent.run_interaction(env, obs, info, None, lambda o, t, a=actions: a[t]).cost)
     np.testing.assert_allclose(replayed, result["costs"])
+
+
+@pytest.mark.slow
+def test_the_tower_failures_benchmark_reports_every_builder(tmp_path):
+    """benchmarks/tower_failures.py on a briefly trained Tower agent: the buffer, the evaluation, the candidate
+    actions and the orders' ranks, a line for every trained builder in each."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    agent = Agent("tower", "rili", seed=0, latent_types=4, **TINY).learn(12, progress=False)
+    agent.save(tmp_path / "tower.pt")
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "tower_failures.py"
+    out = subprocess.run([sys.executable, str(script), str(tmp_path / "tower.pt"), "--candidates", "4", "--orders"],
+                         check=True, capture_output=True, text=True, timeout=600).stdout
+    for builder in agent.env.default_partners:
+        lines = [line for line in out.splitlines() if line.startswith(builder)]
+        assert len(lines) == 2 + (builder in agent.buffer.partner_names), out  # the buffer's (if met), evaluation's
+        assert "cost" in lines[-2] and "ranks" in lines[-1] and "by the critics" in lines[-1]  # and the orders'
+    assert "with 4 candidate actions" in out

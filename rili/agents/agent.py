@@ -239,6 +239,15 @@ class Agent:
             a = self._best_candidate(x, a, fixed=deterministic)
         return a[0].cpu().numpy().astype(np.float64)
 
+    @torch.no_grad()
+    def action_values(self, obs: np.ndarray, t: int, z: torch.Tensor, actions: torch.Tensor,
+                      prev_reward: float = 0.0) -> torch.Tensor:
+        """The critics' value (the smaller of the two) of each of ``actions`` (N, A) at step ``t`` of an
+        interaction with latent ``z``, from observation ``obs``: (N,)."""
+        x = self._policy_input(torch.as_tensor(obs, dtype=torch.float32, device=self.device), t, z, prev_reward)
+        actions = torch.as_tensor(actions, dtype=torch.float32, device=self.device)
+        return self.critic(x.expand(len(actions), -1), actions).amin(0)
+
     def _best_candidate(self, x: torch.Tensor, a: torch.Tensor, fixed: bool) -> torch.Tensor:
         """``action_candidates``: of ``a`` (1, A) and the candidate actions, the one the critics value most."""
         candidates = self.fixed_candidates() if fixed else self._uniform_actions(self.torch_rng)
