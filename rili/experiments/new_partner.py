@@ -35,6 +35,8 @@ METHODS = ("transfer", "scratch", "resume")
 LABELS = {"transfer": "RILI-Transfer", "scratch": "RILI-Scratch", "resume": "RILI-Resume"}
 PARTNER = "new"
 DONE_FILE = "done.json"
+SETTLE_WINDOW = 10  # how soon a method settles: its running mean over this many interactions ...
+SETTLE_TOLERANCE = 0.1  # ... within this fraction of its end (issue 13: within 10 % in under 50 interactions)
 
 
 @dataclass(frozen=True)
@@ -103,15 +105,10 @@ def run(budget: Budget, seeds: int, ctx: Context, command: str = "") -> dict[str
     return {"csv": ctx.out / f"{NAME}.csv", "stats": ctx.out / "stats.md"}
 
 
-SETTLE_WINDOW = 10
-SETTLE_TOLERANCE = 0.1
-
-
 def within_tolerance(curve: np.ndarray, late: int, window: int = SETTLE_WINDOW,
                      tolerance: float = SETTLE_TOLERANCE) -> tuple[int | None, int | None]:
     """When the ``window``-interaction running mean of ``curve`` comes within ``tolerance`` (a fraction) of the
-    mean of its last ``late`` interactions (issue 13's measure: within 10 % of the final reward in under 50
-    interactions): the first interaction (1-based) where it is, and the first from which on it stays so. Either
+    mean of its last ``late`` interactions: the first interaction (1-based) where it is, and the first from which on it stays so. Either
     is None where there is none (it never comes within, or it is outside again at the end). Interactions before
     the first full window count as outside.
     """
