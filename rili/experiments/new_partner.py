@@ -108,9 +108,9 @@ def run(budget: Budget, seeds: int, ctx: Context, command: str = "") -> dict[str
 def within_tolerance(curve: np.ndarray, late: int, window: int = SETTLE_WINDOW,
                      tolerance: float = SETTLE_TOLERANCE) -> tuple[int | None, int | None]:
     """When the ``window``-interaction running mean of ``curve`` comes within ``tolerance`` (a fraction) of the
-    mean of its last ``late`` interactions: the first interaction (1-based) where it is, and the first from which on it stays so. Either
-    is None where there is none (it never comes within, or it is outside again at the end). Interactions before
-    the first full window count as outside.
+    mean of its last ``late`` interactions: the first interaction (1-based) where it is, and the first from which
+    on it stays so. Either is None where there is none (it never comes within, or it is outside again at the
+    end). Interactions before the first full window count as outside.
     """
     curve = np.asarray(curve, dtype=float)
     final = curve[-late:].mean()
