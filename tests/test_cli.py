@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import pytest
+import torch
 
 from rili.cli import main
 
@@ -175,6 +176,11 @@ def test_pretrained_models_load_everywhere_a_run_does(tmp_path, capsys, monkeypa
     assert run(capsys, "adapt", "pretrained:circle", "--partner", "new", "--method", "scratch",
                "--interactions", "4", "--no-progress")[0] == 0
     assert (tmp_path / "runs" / "pretrained-circle" / "adapt-new-scratch-s0" / "rewards.csv").exists()
+    assert run(capsys, "adapt", "pretrained:circle", "--partner", "new", "--method", "transfer", "--bank-size", "3",
+               "--latent-updates", "2", "--interactions", "4", "--no-progress")[0] == 0
+    state = torch.load(tmp_path / "runs" / "pretrained-circle" / "adapt-new-transfer-s0" / "transfer.pt",
+                       weights_only=False)
+    assert state["latent_updates"] == 2 and state["config"]["bank_size"] == 3
     code, _, err = run(capsys, "evaluate", "pretrained:chess")
     assert code == 2 and "no pretrained model 'chess'; available: circle" in err
 

@@ -28,6 +28,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              f"{defaults.explore_interactions})")
     parser.add_argument("--replay", type=float, default=defaults.replay,
                         help="transfer: fraction of each encoder/decoder batch replayed from the original partners")
+    parser.add_argument("--latent-updates", type=int, default=defaults.latent_updates,
+                        help="transfer: encoder/decoder steps after each interaction (default: the agent's "
+                             "updates_per_step x H)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -46,7 +49,8 @@ def run(args: argparse.Namespace) -> int:
         run_dir = Path("runs") / f"pretrained-{args.run[len(PREFIX):]}"
     out = Path(args.out) if args.out else run_dir / f"adapt-{args.partner}-{args.method}-s{args.seed}"
     options = ({"bank_size": args.bank_size, "epsilon": args.epsilon,
-                "explore_interactions": args.explore_interactions, "replay": args.replay}
+                "explore_interactions": args.explore_interactions, "replay": args.replay,
+                "latent_updates": args.latent_updates}
                if args.method == "transfer" else {})
     print(f"adapting {agent.algorithm} on {agent.env_name} to partner {args.partner} by {args.method}: "
           f"{args.interactions} interactions, into {out}")
