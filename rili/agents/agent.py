@@ -245,15 +245,17 @@ class Agent:
         """The critics' value (the smaller of the two) of each of ``actions`` (N, A) at step ``t`` of an
         interaction with latent ``z``, from observation ``obs``: (N,)."""
         x = self._policy_input(torch.as_tensor(obs, dtype=torch.float32, device=self.device), t, z, prev_reward)
-        actions = torch.as_tensor(actions, dtype=torch.float32, device=self.device)
+        return self._critic_values(x, torch.as_tensor(actions, dtype=torch.float32, device=self.device))
+
+    def _critic_values(self, x: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """The smaller of the twin critics' values of each of ``actions`` (N, A) at one policy input ``x`` (1, D)."""
         return self.critic(x.expand(len(actions), -1), actions).amin(0)
 
     def _best_candidate(self, x: torch.Tensor, a: torch.Tensor, fixed: bool) -> torch.Tensor:
         """``action_candidates``: of ``a`` (1, A) and the candidate actions, the one the critics value most."""
         candidates = self.fixed_candidates() if fixed else self._uniform_actions(self.torch_rng)
         options = torch.cat([a, candidates])
-        q = self.critic(x.expand(len(options), -1), options).amin(0)
-        return options[q.argmax()].unsqueeze(0)
+        return options[self._critic_values(x, options).argmax()].unsqueeze(0)
 
     def fixed_candidates(self) -> torch.Tensor:
         """``action_candidates``' set for the mean action, (N, A): fixed by the agent's seed and N, not drawn from its
