@@ -296,6 +296,34 @@ def test_new_partner_end_to_end(smoke_dir):
     assert "One-way ANOVA across methods" in report and "| within 10% at | stays from |" in report
 
 
+@pytest.mark.slow
+def test_the_transfer_options_benchmark_repeats_the_experiments_transfer_runs(smoke_dir):
+    """benchmarks/transfer_options.py reuses experiment 2's agent and, with the budget's own options, repeats the
+    experiment's RILI-Transfer runs exactly; a --set option changes them."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    out = smoke_dir / "new-partner"
+    paths = run_experiment("new-partner", budget="smoke", out=out)  # reuses the test above's results if it ran
+    frame = pd.read_csv(paths["csv"])
+    transfer = frame[(frame.env == "circle") & (frame.method == "transfer")]
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "transfer_options.py"
+
+    def benchmark(*options: str) -> dict:
+        command = [sys.executable, str(script), "circle", "--budget", "smoke", "--runs-dir", str(smoke_dir / "runs")]
+        done = subprocess.run(command + (["--set", *options] if options else []), check=True, capture_output=True,
+                              text=True, timeout=600)
+        return json.loads(done.stdout.strip().splitlines()[-1])
+
+    same = benchmark()
+    assert same["runs"] == BUDGETS["smoke"].adapt_runs and same["options"] == BUDGETS["smoke"].transfer
+    assert same["all"] == pytest.approx(transfer.groupby("interaction").reward.mean().mean(), abs=0.06)
+    replayed = benchmark("replay=0.5")
+    assert replayed["options"]["replay"] == 0.5 and replayed["all"] != same["all"]
+
+
 def test_within_tolerance_finds_where_the_running_mean_reaches_and_stays_near_the_end():
     from rili.experiments.new_partner import within_tolerance
 
