@@ -8,7 +8,9 @@ It prints one table:
 
 - **update**: ms per gradient update of RILI, SAC and LILI at the paper's sizes (batch of 50
   windows of k + 1 interactions of H = 10 steps, latent 10, GRU encoder, decoder 2 x 64, SAC
-  2 x 256) on Circle;
+  2 x 256) on Circle, and of RILI at the default recipe's own sizes (encoder and decoder 256 wide:
+  what ``rili train circle rili`` trains), with the seconds that a 3 000-interaction training's
+  updates take at the floor and at the measured rate;
 - **floor**: the compute floor of that update, measured in the same run: its FLOPs (counted by
   ``torch.utils.flop_counter.FlopCounterMode`` over one real update) divided by the throughput of
   a dense 500 x 256 x 256 matmul measured here; and a second, stricter floor: the time of the
@@ -93,6 +95,8 @@ PAPER_SIZES = {"encoder_hidden": 128, "decoder_hidden": 64}
 # The agent settings of the experiments' quick budget (rili.experiments.budgets), threads aside.
 QUICK_NETS = {"hidden": 64, "encoder_hidden": 64, "decoder_hidden": 64, "batch_size": 32, "updates_per_step": 0.5}
 DEVICE = "cpu"  # --device: where the agents and the dense matmul run
+DEFAULT_RILI = "rili (default's sizes)"  # the update row of RILI at the default recipe's own network sizes
+WALL_TIME_INTERACTIONS = 3000  # issue 13's wall-time target: a 3 000-interaction Circle training
 
 
 def sync() -> None:
@@ -127,9 +131,10 @@ def median(values):
     return float(statistics.median(values))
 
 
-def make_agent(algorithm: str, env: str = "circle", cls=None, **overrides) -> Agent:
-    """An agent at the paper's sizes whose buffer can be sampled, its first updates done."""
-    agent = (cls or Agent)(env, algorithm, seed=0, device=DEVICE, **{**PAPER_SIZES, **overrides})
+def make_agent(algorithm: str, env: str = "circle", cls=None, sizes: dict | None = PAPER_SIZES, **overrides) -> Agent:
+    """An agent at the paper's sizes (``sizes=None``: the recipe's own) whose buffer can be sampled, its first
+    updates done."""
+    agent = (cls or Agent)(env, algorithm, seed=0, device=DEVICE, **{**(sizes or {}), **overrides})
     agent.learn(agent.config.warmup + 2, progress=False)
     return agent
 
@@ -214,6 +219,8 @@ def replay_seconds(replay: list, n: int = 5) -> float:
 # ------------------------------------------------------------------ parts
 def bench_updates(repeats: int, per_repeat: int, baseline: str | None = None) -> dict:
     agents = {name: make_agent(name) for name in ("rili", "sac", "lili")}
+    # What `rili train circle rili` runs: the default recipe at its own sizes (encoder and decoder 256 wide).
+    agents[DEFAULT_RILI] = make_agent("rili", sizes=None)
     if baseline:  # the same agents at an older revision, timed in the same repeats
         old = baseline_agent_class(baseline)
         agents.update({f"{name}@{baseline[:7]}": make_agent(name, cls=old) for name in ("rili", "sac", "lili")})
@@ -249,6 +256,7 @@ def bench_updates(repeats: int, per_repeat: int, baseline: str | None = None) ->
             "matmul_replay_ms": median(replay_samples[name]) * 1e3,
             "ratio_to_matmul_replay": median(replay_ratios),
             "matmuls_per_update": len(replays[name]),
+            "updates_per_interaction": getattr(agents[name], "updates_per_interaction", None),  # None: --baseline
         }
     if baseline:
         for name in ("rili", "sac", "lili"):
@@ -475,6 +483,12 @@ def table(result: dict) -> str:
                      f"{r['matmul_replay_ms']:18.2f}"
                      f"{r['ratio_to_matmul_replay']:13.2f}"
                      + (f"{r['over_baseline']:13.2f}" if "over_baseline" in r else ""))
+    own = result["updates"]["algorithms"].get(DEFAULT_RILI)
+    if own:  # the updates of a 3 000-interaction training: its wall time cannot go below them
+        updates = WALL_TIME_INTERACTIONS * own["updates_per_interaction"]
+        lines.append(f"  {DEFAULT_RILI}: {WALL_TIME_INTERACTIONS} interactions hold {updates:.0f} updates, "
+                     f"{updates * own['floor_ms'] / 1e3:.0f} s at the floor, {updates * own['update_ms'] / 1e3:.0f} s "
+                     "at the measured rate")
     lines += ["", "training loop (RILI)    interactions/s  loop ms/int  updates ms/int  loop/updates"]
     for env, r in result["loop"].items():
         if "skipped" in r:

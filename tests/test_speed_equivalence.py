@@ -335,6 +335,9 @@ def test_the_speed_benchmark_runs_and_reports_every_part(tmp_path):
         assert row["gflop_per_update"] > 0.5  # paper sizes: about 1.1-1.3 GFLOP
         assert row["ratio_to_floor"] > 1.0 and row["matmuls_per_update"] > 10
     assert result["updates"]["algorithms"]["rili"]["gflop_per_update"] > result["updates"]["algorithms"]["sac"]["gflop_per_update"]
+    own = result["updates"]["algorithms"]["rili (default's sizes)"]  # what `rili train circle rili` runs: wider
+    assert own["gflop_per_update"] > result["updates"]["algorithms"]["rili"]["gflop_per_update"]
+    assert own["updates_per_interaction"] == 10 and own["ratio_to_floor"] > 1.0
     for env in ("circle", "driving", "robot", "tower"):
         assert result["loop"][env]["loop_over_updates"] >= 1.0
 
