@@ -37,6 +37,8 @@ def test_a_recipe_tunes_one_environment_under_the_overrides(tmp_path):
     assert make_config("rili", env="tower").random_interactions == share > AgentConfig.random_interactions
     assert make_config("oracle", env="rili/Tower-v0").random_interactions == share
     assert make_config("rili", env="circle") == make_config("rili")  # no entries for Circle
+    assert make_config("oracle", env="driving").critic_layer_norm and not make_config("oracle").critic_layer_norm
+    assert not make_config("oracle", "paper", env="driving").critic_layer_norm
     assert make_config("rili", "paper", env="tower") == make_config("rili", "paper")  # nor in the paper's recipe
     assert make_config("sac", env="tower", random_interactions=0.5).random_interactions == 0.5  # --set goes on top
     assert Agent("tower", "sili", **TINY).config.random_interactions == share

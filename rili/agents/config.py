@@ -11,7 +11,7 @@ rili     a learned latent from a GRU over the last k = 4 interactions
 A new variant is one more entry in :data:`ALGORITHMS`. Every algorithm trains under one of the
 :data:`RECIPES` — ``paper`` (the paper's setting exactly) or ``default`` (faster learning; what
 each of its changes bought is in docs/recipes.md) — so the comparison between algorithms stays fair;
-:data:`ENV_RECIPES` holds a recipe's values for one environment alone (``default`` on Tower).
+:data:`ENV_RECIPES` holds a recipe's values for one environment alone (``default`` on Tower and Driving).
 """
 
 from __future__ import annotations
@@ -272,6 +272,10 @@ ENV_RECIPES: dict[str, dict[str, dict[str, Any]]] = {
         # its own: the order that builds one builder's tower may never be tried, and the critic cannot value an
         # order it never saw. One interaction in five played at random keeps trying them all.
         "tower": {"random_interactions": 0.2},
+        # Driving: LayerNorm after each hidden layer of the critics, whose targets mix rare crashes (a penalty of 100
+        # or more) with small steering costs. Measured, 3 seeds each at 3 000: the Oracle 15.8 (median) against
+        # 17.5 without, RILI 16.6-17.3 against 16.8-18.2, at no extra time (docs/recipes.md, "LayerNorm critics").
+        "driving": {"critic_layer_norm": True},
     },
 }
 
