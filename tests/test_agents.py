@@ -61,6 +61,32 @@ def test_ring_buffer_never_mixes_overwritten_history():
             assert w.history[b, j, -1] == (src if src >= 15 else 0.0)
 
 
+def test_prioritised_replay_draws_in_proportion_to_priority_and_weights_undo_the_skew():
+    buf = InteractionBuffer(100, horizon=2, obs_dim=1, act_dim=1, strategy_dim=2)
+    fill_buffer(buf, 40, stream_breaks={20})
+    assert torch.all(buf.priorities[:40] == 1.0)  # each new interaction enters at the highest priority so far
+    buf.update_priorities(torch.arange(40), torch.full((40,), 0.999))
+    buf.update_priorities(torch.tensor([5]), torch.tensor([8.999]))  # + the floor of 0.001: 9 against 1
+    fill_buffer(buf, 1)  # the 41st enters at 9, the highest so far
+    assert buf.priorities[40] == pytest.approx(9.0)
+    buf.update_priorities(torch.tensor([40]), torch.tensor([0.999]))
+    w = buf.sample(20_000, k=2, rng=np.random.default_rng(0), priority=1.0, correction=1.0)
+    n = w.index.numpy()
+    assert not np.any(np.isin(n, [19, 40])), "the last interaction of a stream has no successor"
+    # 39 interactions may be drawn (0-39 but 19), one at 9 and 38 at 1: index 5 is drawn 9 / 47 of the time (about
+    # 0.003 the standard error of 20 000 draws), another 1 / 47.
+    assert abs(np.mean(n == 5) - 9 / 47) < 0.012 and abs(np.mean(n == 6) - 1 / 47) < 0.005
+    # Importance weights (39 P)^-1 scaled to the largest: 1 for the ordinary ones, 1/9 for index 5.
+    torch.testing.assert_close(w.weights[n == 5], torch.full((int(np.sum(n == 5)),), 1 / 9))
+    assert torch.all(w.weights[n != 5] == 1.0)
+    # A priority's power: 0.5 halves the skew's exponent (3 against 1).
+    w = buf.sample(20_000, k=2, rng=np.random.default_rng(1), priority=0.5, correction=0.0)
+    assert abs(np.mean(w.index.numpy() == 5) - 3 / 41) < 0.01 and torch.all(w.weights == 1.0)
+    restored = InteractionBuffer(100, horizon=2, obs_dim=1, act_dim=1, strategy_dim=2)
+    restored.load_state_dict(buf.state_dict())
+    assert torch.equal(restored.priorities, buf.priorities)
+
+
 def test_buffer_of_30000_interactions_is_small():
     buf = InteractionBuffer(30_000, horizon=10, obs_dim=3, act_dim=3, strategy_dim=3)
     size = sum(t.element_size() * t.nelement() for t in buf.state_dict().values() if isinstance(t, torch.Tensor))
@@ -172,7 +198,9 @@ def test_every_algorithm_is_a_configuration_of_one_agent():
 @pytest.mark.parametrize("bad, match", [
     ({"gamma": 1.5}, "gamma"), ({"batch_size": 0}, "batch_size"), ({"history": 0}, "history"),
     ({"latent": "psychic"}, "latent must be one of"), ({"bogus": 1}, "unknown agent parameter"),
-    ({"device": "tpu"}, "device"),
+    ({"device": "tpu"}, "device"), ({"replay_priority": -1}, "replay_priority"),
+    ({"replay_priority_correction": 2}, "replay_priority_correction"),
+    ({"replay_priority": 0.6, "balanced_types": True}, "two ways to draw a batch"),
 ])
 def test_impossible_config_values_are_refused(bad, match):
     with pytest.raises(ValueError, match=match):
@@ -236,6 +264,42 @@ def test_critic_target_crosses_the_interaction_boundary_with_the_next_latent():
     torch.testing.assert_close(x_next[:, -1, :d], w.next_first_obs)
     assert torch.all(x_next[:, -1, d] == 0)
     torch.testing.assert_close(x_next[:, -1, d + 1:], w.next_strategy)
+
+
+def test_prioritised_replay_weights_the_critics_errors_and_stores_them_as_priorities():
+    """The critic's loss is each transition's squared error times its window's importance weight, and after the
+    update each drawn interaction's priority is its steps' mean absolute error (plus the floor)."""
+    agent = Agent("circle", "oracle", seed=0, replay_priority=0.6, **TINY)
+    agent.learn(6, progress=False)
+    seen = {}
+    sample, loss = agent.buffer.sample, agent.critic_loss
+
+    def capture_sample(*args, **kwargs):
+        seen["w"] = sample(*args, **kwargs)
+        return seen["w"]
+
+    def capture_loss(*args):
+        seen["args"] = args
+        seen["out"] = loss(*args)
+        return seen["out"]
+
+    agent.buffer.sample, agent.critic_loss = capture_sample, capture_loss
+    agent._update()
+    w, (x, a, x_next, rewards, noise_next, alpha, weights) = seen["w"], seen["args"]
+    h = agent.horizon
+    assert weights.shape == (len(w.index) * h,) and torch.equal(weights.view(-1, h)[:, 0], w.weights)
+    assert float(w.weights.max()) == 1.0 and float(w.weights.min()) < 1.0  # priorities differ by now
+    with torch.no_grad():  # the networks have stepped since: redo the loss with and without the weights
+        plain, errors = loss(x, a, x_next, rewards, noise_next, alpha)
+        weighted, errors_again = loss(x, a, x_next, rewards, noise_next, alpha, weights)
+        assert torch.equal(loss(x, a, x_next, rewards, noise_next, alpha, torch.ones_like(weights))[0], plain)
+    torch.testing.assert_close(errors, errors_again)
+    assert float(weighted) < float(plain)  # weights <= 1, some below
+    # Each drawn interaction's priority is its steps' mean error (one of them, where it was drawn twice).
+    expected = seen["out"][1].view(-1, h).mean(-1).double() + 1e-3
+    stored = agent.buffer.priorities[w.index % agent.buffer.capacity]
+    for i, n in enumerate(w.index.tolist()):
+        assert torch.isclose(stored[i], expected[w.index == n]).any()
 
 
 # ------------------------------------------------------------ checkpoints

@@ -548,10 +548,12 @@ class Agent:
         return z.detach(), z_next.detach(), latent_loss.detach()
 
     def critic_loss(self, x: torch.Tensor, a: torch.Tensor, x_next: torch.Tensor, rewards: torch.Tensor,
-                    noise_next: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
+                    noise_next: torch.Tensor, alpha: torch.Tensor,
+                    weights: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """Equation 2's critic loss over transitions (x, a, r, x'): the squared soft Bellman error of
         both Q-networks, whose target takes the target critics' minimum at a' ~ pi(x') (drawn with
-        ``noise_next``)."""
+        ``noise_next``), each transition's error times its importance weight if ``weights`` is given.
+        Returns the loss and each transition's absolute error, the two critics' mean (detached)."""
         with torch.no_grad():
             a_next, logp_next = self.actor.sample(x_next, noise=noise_next)
             q_next = self.critic_target(x_next, a_next).amin(0)  # the twin critics' minimum
@@ -562,7 +564,10 @@ class Agent:
                 target = n_step_targets(rewards.view(-1, h), (q_next - alpha * logp_next).view(-1, h),
                                         self.gamma, self.config.n_step).reshape(-1)
         q = self.critic(x, a)  # (2, B * H): both critics in one batched pass
-        return (q - target).square().mean(-1).sum()  # MSE of Q1 plus MSE of Q2
+        errors = (q - target).square()
+        if weights is not None:
+            errors = errors * weights
+        return errors.mean(-1).sum(), (q - target).abs().mean(0).detach()  # MSE of Q1 plus MSE of Q2
 
     def actor_loss(self, x: torch.Tensor, noise: torch.Tensor, alpha: torch.Tensor,
                    log_alpha: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -601,7 +606,8 @@ class Agent:
         one over the number of the pool's windows whose belief (over the whole window) names the same type first."""
         cfg = self.config
         if not (cfg.balanced_types and self.types):
-            return self.buffer.sample(cfg.batch_size, cfg.history, self.rng)
+            return self.buffer.sample(cfg.batch_size, cfg.history, self.rng, cfg.replay_priority,
+                                      cfg.replay_priority_correction)
         pool = self.buffer.sample(BALANCE_POOL * cfg.batch_size, cfg.history, self.rng)
         with torch.no_grad():
             types = self.encoder(pool.window.to(self.device)).argmax(-1).cpu().numpy()
@@ -609,6 +615,13 @@ class Agent:
         chosen = torch.from_numpy(np.sort(self.rng.choice(len(types), cfg.batch_size, replace=False,
                                                           p=weights / weights.sum())))
         return Windows(**{f.name: getattr(pool, f.name)[chosen] for f in dataclasses.fields(Windows)})
+
+    def transition_weights(self, weights: torch.Tensor) -> torch.Tensor | None:
+        """The windows' importance weights (B,) (or (S, B) in a population) repeated for each of their H steps,
+        as :meth:`transition_inputs` orders them; None under uniform replay (the loss as before, to the bit)."""
+        if self.config.replay_priority <= 0:
+            return None
+        return weights.to(self.device).repeat_interleave(self.horizon, dim=-1)
 
     def _update(self) -> dict[str, torch.Tensor]:
         """One gradient update on a batch of windows of k + 1 consecutive interactions."""
@@ -638,10 +651,13 @@ class Agent:
         a = actions.reshape(b * h, -1)
         alpha = self.log_alpha.exp().detach()
         noise_next = torch.randn((b * h, self.act_dim), generator=self.torch_rng).to(dev)
-        critic_loss = self.critic_loss(x, a, x_next, rewards.reshape(-1), noise_next, alpha)
+        weights = self.transition_weights(w.weights)
+        critic_loss, errors = self.critic_loss(x, a, x_next, rewards.reshape(-1), noise_next, alpha, weights)
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
         self.critic_opt.step()
+        if cfg.replay_priority > 0:
+            self.buffer.update_priorities(w.index, errors.view(b, h).mean(-1))
 
         noise = torch.randn((b * h, self.act_dim), generator=self.torch_rng).to(dev)
         actor_loss, alpha_loss = self.actor_loss(x, noise, alpha, self.log_alpha)

@@ -100,6 +100,12 @@ class AgentConfig:
             belief names counts about the same (:meth:`~rili.agents.agent.Agent.sample_windows`): a partner met in
             5 % of the training stream (a Tower builder) is then learned from as often as the others, not 5 % of
             the time. False: uniformly over the buffer.
+        replay_priority: prioritised replay (Schaul et al., 2016): each update draws interactions in proportion to
+            their last mean absolute TD error to this power (new ones at the highest priority so far), so that the
+            few a critic predicts worst, an order that built a Tower builder's tower seen three times in 600, are
+            replayed more often; the critic's loss is weighted to undo the skew (``replay_priority_correction``),
+            the decoder's and the actor's are not. 0: uniformly.
+        replay_priority_correction: the importance weights' power (0: no correction, 1: the whole skew undone).
         latent_type_spread: the type heads start as constant predictions spread evenly over the rewards in the
             buffer when updates begin (their output biases), so that each window first goes to the head nearest its
             reward level and the heads break their symmetry at once. False: every head starts near the same value.
@@ -157,6 +163,8 @@ class AgentConfig:
     latent_type_noise: float = 1.0
     latent_type_spread: bool = False
     balanced_types: bool = False
+    replay_priority: float = 0.0
+    replay_priority_correction: float = 0.4
     reward_scale: float = 0.01
     warmup: int = 20
     random_interactions: float = 0.0
@@ -199,6 +207,11 @@ class AgentConfig:
             (self.latent_types >= 0, f"latent_types must be >= 0, got {self.latent_types}"),
             (self.latent_type_noise > 0, f"latent_type_noise must be positive, got {self.latent_type_noise}"),
             (self.latent_weight_decay >= 0, f"latent_weight_decay must be >= 0, got {self.latent_weight_decay}"),
+            (self.replay_priority >= 0, f"replay_priority must be >= 0, got {self.replay_priority}"),
+            (0 <= self.replay_priority_correction <= 1,
+             f"replay_priority_correction must lie in [0, 1], got {self.replay_priority_correction}"),
+            (not (self.replay_priority > 0 and self.balanced_types),
+             "replay_priority and balanced_types are two ways to draw a batch: set one of them"),
             (self.reward_scale > 0, f"reward_scale must be positive, got {self.reward_scale}"),
             (self.warmup >= 0, f"warmup must be >= 0, got {self.warmup}"),
             (self.action_candidates >= 0, f"action_candidates must be >= 0, got {self.action_candidates}"),

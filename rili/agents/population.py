@@ -244,11 +244,16 @@ class Population:
         a = w["actions"].reshape(s, b * h, -1)
         alpha = self.log_alpha.exp().detach()
         noise_next = torch.stack([torch.randn((b * h, lead.act_dim), generator=m.torch_rng) for m in members]).to(dev)
-        critic_loss = self._per_member(lead.critic_loss)(p, x, a, x_next, rewards.reshape(s, -1), noise_next, alpha)
+        weights = lead.transition_weights(torch.stack([windows.weights for windows in sampled]))
+        critic_loss, errors = self._per_member(lead.critic_loss)(p, x, a, x_next, rewards.reshape(s, -1), noise_next,
+                                                                 alpha, *(() if weights is None else (weights,)))
         optimiser = self.optimisers["critic_opt"]
         optimiser.zero_grad(set_to_none=True)
         critic_loss.sum().backward()
         optimiser.step()
+        if cfg.replay_priority > 0:
+            for m, windows, e in zip(members, sampled, errors.view(s, b, h).mean(-1)):
+                m.buffer.update_priorities(windows.index, e)
 
         noise = torch.stack([torch.randn((b * h, lead.act_dim), generator=m.torch_rng) for m in members]).to(dev)
         actor_loss, alpha_loss = self._per_member(lead.actor_loss)(p, x, noise, alpha, self.log_alpha)
