@@ -65,12 +65,14 @@ def test_a_population_predicts_the_partner_as_its_members_alone_would():
         assert max_difference(member, alone) < 1e-4
 
 
-@pytest.mark.parametrize("spread, balanced", [(False, False), (True, False), (False, True)])
-def test_a_population_of_type_beliefs_trains_as_its_members_alone_would(spread, balanced):
+@pytest.mark.parametrize("spread, balanced, priority", [(False, False, 0.0), (True, False, 0.0), (False, True, 0.0),
+                                                       (False, False, 0.6)])
+def test_a_population_of_type_beliefs_trains_as_its_members_alone_would(spread, balanced, priority):
     """latent_types on Tower: the belief, computed from the decoder of types, under each member's weights
     (with latent_type_spread, each member spreads its own heads, in its slice of the stacked weights; with
-    balanced_types, each member draws its batch by its own belief and random stream)."""
-    options = dict(TINY, latent_types=4, latent_type_spread=spread, balanced_types=balanced)
+    balanced_types, each member draws its batch by its own belief and random stream; with replay_priority, by
+    its own buffer's priorities, which its slice of the batched critic loss updates)."""
+    options = dict(TINY, latent_types=4, latent_type_spread=spread, balanced_types=balanced, replay_priority=priority)
     population = Population("tower", "rili", seeds=[1, 2], **options).learn(12, progress=False)
     for member in population.members:
         alone = Agent("tower", "rili", seed=member.seed, **options).learn(12, progress=False)
