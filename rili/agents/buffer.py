@@ -194,7 +194,7 @@ class InteractionBuffer:
 
     def update_priorities(self, index: torch.Tensor, errors: torch.Tensor) -> None:
         """Prioritised replay: interactions ``index`` (global, as :class:`Windows` gives them) get the priority
-        ``errors`` (their mean absolute TD error) plus a small floor, so that none is never drawn again."""
+        ``errors`` (their mean absolute TD error) plus a small floor, so that every interaction can still be drawn."""
         slots = index.cpu() % self.capacity
         self.priorities[slots] = errors.detach().double().cpu() + 1e-3
 

@@ -102,8 +102,8 @@ class AgentConfig:
             the time. False: uniformly over the buffer.
         replay_priority: prioritised replay (Schaul et al., 2016): each update draws interactions in proportion to
             their last mean absolute TD error to this power (new ones at the highest priority so far), so that the
-            few a critic predicts worst, an order that built a Tower builder's tower seen three times in 600, are
-            replayed more often; the critic's loss is weighted to undo the skew (``replay_priority_correction``),
+            few the critic predicts worst (the 3 interactions in 600 where a Tower builder's tower was built right,
+            say) are replayed more often; the critic's loss is weighted to undo the skew (``replay_priority_correction``),
             the decoder's and the actor's are not. 0: uniformly.
         replay_priority_correction: the importance weights' power (0: no correction, 1: the whole skew undone).
         latent_type_spread: the type heads start as constant predictions spread evenly over the rewards in the
