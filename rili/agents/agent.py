@@ -564,10 +564,9 @@ class Agent:
                 target = n_step_targets(rewards.view(-1, h), (q_next - alpha * logp_next).view(-1, h),
                                         self.gamma, self.config.n_step).reshape(-1)
         q = self.critic(x, a)  # (2, B * H): both critics in one batched pass
-        errors = (q - target).square()
-        if weights is not None:
-            errors = errors * weights
-        return errors.mean(-1).sum(), (q - target).abs().mean(0).detach()  # MSE of Q1 plus MSE of Q2
+        error = q - target
+        squared = error.square() if weights is None else error.square() * weights
+        return squared.mean(-1).sum(), error.detach().abs().mean(0)  # MSE of Q1 plus MSE of Q2
 
     def actor_loss(self, x: torch.Tensor, noise: torch.Tensor, alpha: torch.Tensor,
                    log_alpha: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
