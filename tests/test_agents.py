@@ -1,6 +1,7 @@
 """The agent: buffer windows, networks, losses, the cross-interaction target, checkpoints, resume."""
 
 import copy
+import dataclasses
 
 import numpy as np
 import pytest
@@ -201,6 +202,7 @@ def test_every_algorithm_is_a_configuration_of_one_agent():
     ({"device": "tpu"}, "device"), ({"replay_priority": -1}, "replay_priority"),
     ({"replay_priority_correction": 2}, "replay_priority_correction"),
     ({"replay_priority": 0.6, "balanced_types": True}, "two ways to draw a batch"),
+    ({"reset_at": [0]}, "reset_at"), ({"reset_at": "soon"}, "reset_at"), ({"reset_at": [1.5]}, "reset_at"),
 ])
 def test_impossible_config_values_are_refused(bad, match):
     with pytest.raises(ValueError, match=match):
@@ -264,6 +266,39 @@ def test_critic_target_crosses_the_interaction_boundary_with_the_next_latent():
     torch.testing.assert_close(x_next[:, -1, :d], w.next_first_obs)
     assert torch.all(x_next[:, -1, d] == 0)
     torch.testing.assert_close(x_next[:, -1, d + 1:], w.next_strategy)
+
+
+def test_a_reset_gives_the_actor_and_critics_fresh_weights_and_keeps_the_buffer_and_latent():
+    """reset_at: at that interaction the SAC networks start afresh (the critic's target equal to the critic, Adam's
+    moments gone, the temperature back at alpha); the buffer, the encoder and the decoder are untouched; and the
+    fresh weights are a function of the seed and the count, so two agents of one seed reset alike."""
+    agent = Agent("circle", "rili", seed=0, reset_at=[8], **TINY)
+    agent.learn(7, progress=False)
+    before = {name: {k: v.clone() for k, v in module.state_dict().items()} for name, module in agent.modules().items()
+              if isinstance(module, torch.nn.Module)}
+    stored, updates, config = agent.buffer.total, agent.updates_done, agent.config
+    # look at the reset itself, before any update moves the weights again
+    agent.config = dataclasses.replace(config, updates_per_step=0, min_updates_per_interaction=0)
+    agent.learn(1, progress=False)
+    assert agent.buffer.total == stored + 1 and agent.updates_done == updates
+    for name in ("actor", "critic"):
+        now = getattr(agent, name).state_dict()
+        assert all(not torch.equal(now[k], before[name][k]) for k in now if now[k].dtype.is_floating_point
+                   and now[k].numel() > 1 and k not in ("scale", "center"))
+    assert all(torch.equal(a, b) for a, b in zip(agent.critic_target.parameters(), agent.critic.parameters()))
+    for name in ("encoder", "decoder"):
+        assert all(torch.equal(v, before[name][k]) for k, v in getattr(agent, name).state_dict().items())
+    assert not agent.critic_opt.state and not agent.actor_opt.state and not agent.alpha_opt.state
+    assert agent.log_alpha.item() == pytest.approx(np.log(agent.config.alpha))
+    twin = Agent("circle", "rili", seed=0, reset_at=[8], **TINY)
+    twin.learn(7, progress=False)
+    twin.config = agent.config
+    twin.learn(1, progress=False)
+    assert all(torch.equal(a, b) for a, b in zip(twin.actor.parameters(), agent.actor.parameters()))
+    # Training goes on from there: Adam's moments start again from the fresh weights.
+    agent.config = config
+    agent.learn(2, progress=False)
+    assert agent.updates_done > updates and agent.critic_opt.state
 
 
 def test_prioritised_replay_weights_the_critics_errors_and_stores_them_as_priorities():

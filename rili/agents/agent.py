@@ -394,6 +394,8 @@ class Agent:
         cfg = self.config
         self.buffer.add(record)
         self.interactions_done += 1
+        if self.interactions_done in cfg.reset_at:
+            self.reset_networks()
         if self.interactions_done <= cfg.warmup or not self.buffer.can_sample():
             return 0
         self._update_credit += self.updates_per_interaction
@@ -402,6 +404,26 @@ class Agent:
         if n and self.updates_done == 0 and self.types and cfg.latent_type_spread:
             self.spread_type_heads()
         return n
+
+    @torch.no_grad()
+    def reset_networks(self) -> None:
+        """``reset_at``: the actor, the critics and their targets get new random weights (in place, so a population's
+        member writes into its slice), their optimisers forget their moments and the temperature returns to
+        ``alpha``; the replay buffer, the encoder and the decoder are kept. The new weights are drawn from a stream of
+        this seed and this reset's interaction count, so a resumed run draws the same ones."""
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(self.seed * 1_000_003 + self.interactions_done)
+            policy_in, hidden = self.actor.trunk[0].in_features, self.config.hidden
+            fresh = {"actor": Actor(policy_in, self.act_dim, hidden, self.action_low, self.action_high),
+                     "critic": TwinCritic(policy_in, self.act_dim, hidden, self.config.critic_layer_norm)}
+        for name, module in fresh.items():
+            for old, new in zip(getattr(self, name).parameters(), module.parameters()):
+                old.copy_(new)
+        for old, new in zip(self.critic_target.parameters(), self.critic.parameters()):
+            old.copy_(new)
+        self.log_alpha.fill_(math.log(self.config.alpha))
+        for opt in (self.actor_opt, self.critic_opt, self.alpha_opt):
+            opt.state.clear()
 
     @torch.no_grad()
     def spread_type_heads(self) -> None:

@@ -124,6 +124,10 @@ class AgentConfig:
             actions: a fixed set for the mean action, so that evaluation stays deterministic, fresh ones for each
             sample. Where the reward counts the actions' order (Tower), the actor's gradient steps cannot cross from
             one order to a better one the critic knows, through the worse orders in between. 0: the policy's action.
+        reset_at: interaction counts at which the actor, the critics (and their targets), their optimisers and
+            the temperature start afresh from new random weights, keeping the replay buffer and the latent's
+            encoder and decoder ("Sample-efficient RL by breaking the replay ratio barrier"): networks that fitted
+            the early data lose their plasticity, and fresh ones retrain on everything seen so far. () : never.
         updates_per_step: gradient updates per environment step (1, as in the paper).
         min_updates_per_interaction: a floor on the updates per interaction, for short interactions
             (Tower's H = 1 gets one update per interaction from ``updates_per_step`` alone).
@@ -170,6 +174,7 @@ class AgentConfig:
     random_interactions: float = 0.0
     random_when_failing: bool = False
     action_candidates: int = 0
+    reset_at: tuple[int, ...] = ()
     updates_per_step: float = 1.0
     min_updates_per_interaction: float = 0.0
     buffer_size: int = 100_000
@@ -178,6 +183,12 @@ class AgentConfig:
 
     def validate(self) -> "AgentConfig":
         """Raise ``ValueError`` naming any impossible value; return self."""
+        if isinstance(self.reset_at, (int, float)):  # --set reset_at=1500: one reset
+            self.reset_at = (self.reset_at,)
+        if not isinstance(self.reset_at, (list, tuple)) or not all(
+                isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in self.reset_at):
+            raise ValueError(f"reset_at must be a list of interaction counts >= 1, got {self.reset_at!r}")
+        self.reset_at = tuple(sorted(set(self.reset_at)))
         checks = [
             (self.latent in LATENTS, f"latent must be one of {', '.join(LATENTS)}, got {self.latent!r}"),
             (self.history >= 1, f"history (k) must be at least 1, got {self.history}"),

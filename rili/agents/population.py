@@ -199,6 +199,9 @@ class Population:
         if len(due) != 1:
             raise RuntimeError(f"members out of lockstep: updates due {sorted(due)}")
         n = due.pop()
+        if self.interactions_done in self.config.reset_at:  # each member's store reset its networks, in its slices:
+            for attr in ("actor_opt", "critic_opt", "alpha_opt"):  # the stacked optimisers forget their moments too
+                self.optimisers[attr].state.clear()
         sums: dict[str, torch.Tensor] = {}
         for _ in range(n):
             for key, value in self._update().items():
