@@ -127,7 +127,7 @@ class AgentConfig:
         reset_at: interaction counts at which the actor, the critics (and their targets), their optimisers and
             the temperature start afresh from new random weights, keeping the replay buffer and the latent's
             encoder and decoder ("Sample-efficient RL by breaking the replay ratio barrier"): networks that fitted
-            the early data lose their plasticity, and fresh ones retrain on everything seen so far. () : never.
+            the early data lose their plasticity, and fresh ones retrain on everything seen so far. Empty: never.
         updates_per_step: gradient updates per environment step (1, as in the paper).
         min_updates_per_interaction: a floor on the updates per interaction, for short interactions
             (Tower's H = 1 gets one update per interaction from ``updates_per_step`` alone).
