@@ -123,9 +123,8 @@ class Agent:
         dev = self.device
         with torch.random.fork_rng(devices=[]):  # seeded initialisation, global RNG untouched
             torch.manual_seed(self.seed)
-            self.actor = Actor(policy_in, self.act_dim, cfg.hidden, self.action_low, self.action_high).to(dev)
-            self.critic = TwinCritic(policy_in, self.act_dim, cfg.hidden, cfg.critic_layer_norm).to(dev)
-            self.critic_target = TwinCritic(policy_in, self.act_dim, cfg.hidden, cfg.critic_layer_norm).to(dev)
+            self.actor, self.critic = (net.to(dev) for net in self._sac_networks(policy_in))
+            self.critic_target = self._sac_networks(policy_in, actor=False)[0].to(dev)
             self.buffer = InteractionBuffer(cfg.buffer_size, self.horizon, self.obs_dim, self.act_dim,
                                             env.strategy_dim, cfg.reward_scale)
             self.encoder: Encoder | None = None
@@ -405,6 +404,14 @@ class Agent:
             self.spread_type_heads()
         return n
 
+    def _sac_networks(self, policy_in: int, actor: bool = True) -> list[torch.nn.Module]:
+        """A new actor (if ``actor``) and twin critic on the CPU, drawn from torch's global generator in that order."""
+        cfg = self.config
+        nets: list[torch.nn.Module] = []
+        if actor:
+            nets.append(Actor(policy_in, self.act_dim, cfg.hidden, self.action_low, self.action_high))
+        return nets + [TwinCritic(policy_in, self.act_dim, cfg.hidden, cfg.critic_layer_norm)]
+
     @torch.no_grad()
     def reset_networks(self) -> None:
         """``reset_at``: the actor, the critics and their targets get new random weights (in place, so a population's
@@ -413,11 +420,9 @@ class Agent:
         this seed and this reset's interaction count, so a resumed run draws the same ones."""
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(self.seed * 1_000_003 + self.interactions_done)
-            policy_in, hidden = self.actor.trunk[0].in_features, self.config.hidden
-            fresh = {"actor": Actor(policy_in, self.act_dim, hidden, self.action_low, self.action_high),
-                     "critic": TwinCritic(policy_in, self.act_dim, hidden, self.config.critic_layer_norm)}
-        for name, module in fresh.items():
-            for old, new in zip(getattr(self, name).parameters(), module.parameters()):
+            fresh = self._sac_networks(self.actor.trunk[0].in_features)
+        for module, new_module in zip((self.actor, self.critic), fresh):
+            for old, new in zip(module.parameters(), new_module.parameters()):
                 old.copy_(new)
         for old, new in zip(self.critic_target.parameters(), self.critic.parameters()):
             old.copy_(new)
