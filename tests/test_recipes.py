@@ -68,6 +68,10 @@ def test_the_entropy_target_in_the_normalised_box(env, half_width):
     assert fixed.target_entropy == pytest.approx(-fixed.act_dim + shift)
     if half_width is not None:  # Circle: -2 + 2 log 0.2 = -5.22
         assert fixed.target_entropy == pytest.approx(-2 + 2 * math.log(half_width))
+    lower = Agent(env, "sac", recipe="paper", entropy_target="normalized", entropy_per_dim=2.0, **TINY)
+    assert lower.target_entropy == pytest.approx(-2 * lower.act_dim + shift)
+    with pytest.raises(ValueError, match="entropy_per_dim must be a finite number"):
+        Agent(env, "sac", entropy_per_dim=float("nan"), **TINY)
 
 
 def test_a_checkpoint_from_before_recipes_loads_as_the_papers(tmp_path):
@@ -152,6 +156,26 @@ def test_a_layer_normed_critic_is_two_mlps_with_layer_norm():
     plain = TwinCritic(5, 2, 16)
     plain.load_state_dict(critic.state_dict())
     assert not torch.allclose(plain(x, a), q)
+
+
+def test_critics_with_unit_actions_read_the_action_rescaled_to_the_unit_box(tmp_path):
+    torch.manual_seed(0)
+    box = (np.array([-0.2, -1.0]), np.array([0.2, 3.0]))
+    critic = TwinCritic(5, 2, 16, action_box=box)
+    plain = TwinCritic(5, 2, 16)
+    plain.load_state_dict(critic.state_dict())  # the same weights: the box is no part of a checkpoint
+    x, a = torch.randn(7, 5), torch.rand(7, 2) * torch.tensor([0.4, 4.0]) + torch.tensor([-0.2, -1.0])
+    unit = (a - torch.tensor([0.0, 1.0])) / torch.tensor([0.2, 2.0])
+    torch.testing.assert_close(critic(x, a), plain(x, unit))
+    assert not torch.allclose(critic(x, a), plain(x, a))
+    # In an agent the option follows the config through a checkpoint.
+    agent = Agent("circle", "oracle", critic_unit_actions=True, **TINY)
+    agent.learn(TINY["warmup"] + 2, progress=False)
+    torch.testing.assert_close(agent.critic.action_inv_scale, torch.full((2,), 5.0))
+    loaded = Agent.load(agent.save(tmp_path / "a.pt"))
+    x = torch.randn(4, agent.critic.weights[0].shape[1] - 2)
+    torch.testing.assert_close(loaded.critic(x, a[:4, :1].repeat(1, 2) / 20), agent.critic(x, a[:4, :1].repeat(1, 2) / 20))
+    assert not Agent("circle", "oracle", **TINY).critic.normalizes_actions
 
 
 def test_the_probe_reads_a_linear_latent_and_not_noise():
@@ -450,3 +474,33 @@ def test_a_refined_latent_is_what_the_policy_acts_on_and_it_survives_a_checkpoin
     assert Agent("circle", "rili", recipe="paper", **TINY).encoder.refine is None
     with pytest.raises(ValueError, match="policy_encoder_tau"):
         make_config("rili", refine_latent=True, policy_encoder_tau=0.1)
+
+
+@pytest.mark.parametrize("refine", [False, True])
+def test_the_latent_dynamics_term_predicts_the_next_latent_from_this_one_and_the_interaction(refine, tmp_path):
+    weight = 0.5
+    agent = Agent("circle", "rili", refine_latent=refine, latent_dynamics_weight=weight, **TINY)
+    plain = Agent("circle", "rili", refine_latent=refine, **TINY)
+    assert plain.decoder.dynamics is None and agent.decoder.dynamics is not None
+    agent.learn(TINY["warmup"] + 2, progress=False)
+    state = {k: v for k, v in agent.decoder.state_dict().items() if not k.startswith("dynamics.")}
+    plain.encoder.load_state_dict(agent.encoder.state_dict())
+    plain.decoder.load_state_dict(state)
+    w = agent.buffer.sample(6, agent.config.history, agent.rng)
+    rewards, refine_at = w.rewards * agent.config.reward_scale, torch.full((6,), 3)
+    loss = agent.latent_loss(w.window, w.next_obs, w.actions, rewards, refine_at)[0]
+    base = plain.latent_loss(w.window, w.next_obs, w.actions, rewards, refine_at)[0]
+    z, z_next = agent.encoder.pair(w.window)
+    predicted = agent.decoder.dynamics(torch.cat([z, w.window[:, -1]], dim=-1))  # from z^n and interaction n
+    error = (predicted - z_next).square().sum(-1).mean() / z_next.var(0).sum().clamp_min(0.1)
+    torch.testing.assert_close(loss, base + weight * error)
+    # The term's gradient reaches the encoder (z^n must carry what it predicts), not the target z^{n+1}.
+    agent.encoder.zero_grad()
+    agent.latent_dynamics_error(z, w.window[:, -1], z_next).backward()
+    assert agent.encoder.head.weight.grad.abs().sum() > 0
+    # The dynamics network is part of the decoder: in its optimiser and its checkpoint.
+    assert any(p is agent.decoder.dynamics[0].weight for p in agent.latent_opt.param_groups[0]["params"])
+    loaded = Agent.load(agent.save(tmp_path / "a.pt"))
+    torch.testing.assert_close(loaded.decoder.dynamics[0].weight, agent.decoder.dynamics[0].weight)
+    with pytest.raises(ValueError, match="latent_dynamics_weight must be >= 0"):
+        Agent("circle", "rili", latent_dynamics_weight=-1.0, **TINY)

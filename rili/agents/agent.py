@@ -147,7 +147,8 @@ class Agent:
                                        cfg.decoder_hidden, per_step=cfg.per_step_decoder and stepwise,
                                        obs_dim=self.obs_dim,
                                        hidden_obs=() if cfg.decoder_sees_partner else env.partner_obs,
-                                       predicted_obs=env.partner_obs if cfg.partner_prediction_weight > 0 else ()
+                                       predicted_obs=env.partner_obs if cfg.partner_prediction_weight > 0 else (),
+                                       dynamics_in=self.buffer.feature_dim if cfg.latent_dynamics_weight > 0 else 0
                                        ).to(dev)
         # The encoder whose z the policy and critics read: the encoder itself (the paper), or a
         # slowly moving copy of it, so that the policy's input does not drift under it.
@@ -157,8 +158,8 @@ class Agent:
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
         self.log_alpha = torch.tensor(math.log(cfg.alpha), device=dev, requires_grad=True)
-        # -dim(A), either against the log-probability in the action box (the paper's) or in [-1, 1]^d.
-        self.target_entropy = -float(self.act_dim)
+        # -dim(A) (times entropy_per_dim), against the log-probability in the action box (the paper's) or in [-1, 1]^d.
+        self.target_entropy = -cfg.entropy_per_dim * float(self.act_dim)
         if cfg.entropy_target == "normalized":
             self.target_entropy += float(np.log((self.action_high - self.action_low) / 2).sum())
         # fused: one kernel updates all of an optimiser's tensors (the same Adam, not one loop per tensor).
@@ -410,7 +411,8 @@ class Agent:
         nets: list[torch.nn.Module] = []
         if actor:
             nets.append(Actor(policy_in, self.act_dim, cfg.hidden, self.action_low, self.action_high))
-        return nets + [TwinCritic(policy_in, self.act_dim, cfg.hidden, cfg.critic_layer_norm)]
+        box = (self.action_low, self.action_high) if cfg.critic_unit_actions else None
+        return nets + [TwinCritic(policy_in, self.act_dim, cfg.hidden, cfg.critic_layer_norm, box)]
 
     @torch.no_grad()
     def reset_networks(self) -> None:
@@ -523,10 +525,12 @@ class Agent:
             return self.encoder.nll_and_pair(window)
         z, z_next = self.encoder.pair(window)  # z^n, and z^{n+1} (no gradient: a target)
         xi = self.decoder_input(next_obs, actions)
+        dynamics = (self.config.latent_dynamics_weight * self.latent_dynamics_error(z, window[:, -1], z_next)
+                    if self.decoder.dynamics is not None else 0.0)
         if not self.refines:
             if not self.decoder.predicted:
-                return F.mse_loss(self.decoder(xi, z), rewards), z, z_next
-            return self.step_errors(xi, z, rewards, next_obs).mean(), z, z_next
+                return F.mse_loss(self.decoder(xi, z), rewards) + dynamics, z, z_next
+            return self.step_errors(xi, z, rewards, next_obs).mean() + dynamics, z, z_next
         if refine_at is None:
             raise ValueError("refine_latent's loss needs refine_at, the refined step scored in each window")
         b, h = xi.shape[0], self.horizon
@@ -539,7 +543,16 @@ class Agent:
         errors = self.step_errors(xi.unsqueeze(1).expand(b, 2, xi.shape[-1]), scored, rewards.unsqueeze(1),
                                   next_obs.unsqueeze(1))  # (B, 2, H)
         weights = torch.stack([torch.ones_like(errors[:, 0]), self._future_mask[refine_at] * (h - 1)], dim=1)
-        return (errors * weights).sum() / (b * self._future_mask.sum()), zs, z_next
+        return (errors * weights).sum() / (b * self._future_mask.sum()) + dynamics, zs, z_next
+
+    def latent_dynamics_error(self, z: torch.Tensor, features: torch.Tensor, z_next: torch.Tensor) -> torch.Tensor:
+        """``latent_dynamics_weight``'s term: the squared error of the decoder's prediction of z^{n+1} (``z_next``, a
+        target without a graph) from z^n and interaction n's ``features``, over the variance of z^{n+1} in the batch
+        (one minus an R^2), so that no scale of z makes it small: only a z^n that knows how the partner responds to
+        the interaction does. The variance has a floor of 0.1 (a trained Circle z varies by about 2): a new encoder's z
+        barely varies (1e-4), and the term must not outweigh the rewards' before z says anything."""
+        error = (self.decoder.next_latent(z, features) - z_next).square().sum(-1).mean()
+        return error / z_next.var(0).sum().clamp_min(0.1)
 
     def step_errors(self, xi: torch.Tensor, z: torch.Tensor, rewards: torch.Tensor,
                     next_obs: torch.Tensor) -> torch.Tensor:

@@ -137,11 +137,15 @@ class Decoder(nn.Module):
 
     With ``predicted_obs`` (state entries, e.g. the partner's), the same network also predicts those
     entries of each next state, :meth:`predict`: what the partner did, which z must then carry.
+
+    With ``dynamics_in`` (the size of an interaction's features), a second MLP, :meth:`next_latent`, predicts z^{i+1}
+    from z^i and interaction i's features: the partner's latent dynamics, how its strategy moves in response to what
+    the robot did, which z must then carry too.
     """
 
     def __init__(self, trajectory_dim: int, latent_dim: int, horizon: int, hidden: int = 64,
                  per_step: bool = False, obs_dim: int | None = None, hidden_obs: Sequence[int] = (),
-                 predicted_obs: Sequence[int] = (), types: int = 0) -> None:
+                 predicted_obs: Sequence[int] = (), types: int = 0, dynamics_in: int = 0) -> None:
         super().__init__()
         self.horizon, self.per_step = horizon, per_step
         self.predicted = len(predicted_obs)  # state entries predicted per step, besides the reward
@@ -168,6 +172,11 @@ class Decoder(nn.Module):
             self.register_buffer("time", torch.arange(horizon, dtype=torch.float32).view(1, horizon, 1) / horizon)
         else:
             self.net = mlp(trajectory_dim + net_latent, hidden, horizon * outputs)
+        self.dynamics = mlp(latent_dim + dynamics_in, hidden, latent_dim) if dynamics_in else None
+
+    def next_latent(self, z: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
+        """The predicted z^{i+1}, (B, latent), from z^i (B, latent) and interaction i's features (B, F)."""
+        return self.dynamics(torch.cat([z, features], dim=-1))
 
     def forward(self, trajectory: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         """The H rewards, (..., H), of trajectories (..., H * (obs + act)) under z (..., latent)."""
@@ -322,9 +331,17 @@ class TwinCritic(nn.Module):
 
     members = 2
 
-    def __init__(self, in_dim: int, act_dim: int, hidden: int, layer_norm: bool = False) -> None:
+    def __init__(self, in_dim: int, act_dim: int, hidden: int, layer_norm: bool = False,
+                 action_box: tuple | None = None) -> None:
         super().__init__()
         self.layer_norm = layer_norm
+        # action_box (low, high): the critics read actions rescaled from that box to [-1, 1]^d. Not in checkpoints: it
+        # follows the config and the environment.
+        self.normalizes_actions = action_box is not None
+        if action_box is not None:
+            low, high = (torch.as_tensor(b, dtype=torch.float32) for b in action_box)
+            self.register_buffer("action_center", (high + low) / 2, persistent=False)
+            self.register_buffer("action_inv_scale", 2 / (high - low), persistent=False)
         nets = [[m for m in mlp(in_dim + act_dim, hidden, 1) if isinstance(m, nn.Linear)] for _ in range(self.members)]
         self.weights = nn.ParameterList(
             nn.Parameter(torch.stack([net[i].weight.detach().t() for net in nets]).contiguous()) for i in range(3))
@@ -336,6 +353,8 @@ class TwinCritic(nn.Module):
 
         With ``grad_weights=False`` gradients reach only the inputs (the actor's step).
         (Unpacks as ``q1, q2 = critic(x, a)``.)"""
+        if self.normalizes_actions:
+            a = (a - self.action_center) * self.action_inv_scale
         xa = torch.cat([x, a], dim=-1)
         h = xa.unsqueeze(0).expand(self.members, *xa.shape)
         (w0, w1, w2), (b0, b1, b2) = self.weights, self.biases
