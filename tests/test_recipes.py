@@ -504,3 +504,29 @@ def test_the_latent_dynamics_term_predicts_the_next_latent_from_this_one_and_the
     torch.testing.assert_close(loaded.decoder.dynamics[0].weight, agent.decoder.dynamics[0].weight)
     with pytest.raises(ValueError, match="latent_dynamics_weight must be >= 0"):
         Agent("circle", "rili", latent_dynamics_weight=-1.0, **TINY)
+
+
+def test_fresh_history_restarts_the_encoders_history_while_the_partner_carries_on():
+    agent = Agent("circle", "rili", fresh_history=0.5, **TINY)
+    plain = Agent("circle", "rili", **TINY)
+    strategies = []
+    agent.learn(40, progress=False, callback=lambda a, row: strategies.append(a.buffer.strategies[
+        (a.buffer.total - 1) % a.buffer.capacity].clone()))
+    plain.learn(40, progress=False)
+    positions = agent.buffer.position[:40].tolist()
+    assert positions[:TINY["warmup"] + 1] == list(range(TINY["warmup"] + 1))  # none during warmup
+    restarts = [n for n in range(1, 40) if positions[n] == 0]
+    assert 8 <= len(restarts) <= 30 and plain.buffer.position[:40].tolist() == list(range(40))
+    # The environment was not reset there: the partner moved on by its rule from where it was (by one of the
+    # built-in angle steps, or not at all), not to a new random angle.
+    partners, steps = agent.buffer.partners[:40], [0.0, *agent.env.steps.values()]
+    for n in restarts:
+        if partners[n] == partners[n - 1]:
+            (x0, y0), (x1, y1) = strategies[n - 1].tolist(), strategies[n].tolist()
+            moved = abs(math.remainder(math.atan2(y1, x1) - math.atan2(y0, x0), 2 * math.pi))
+            assert min(abs(moved - step) for step in steps) < 1e-4
+    # And the encoder's history restarts: the first interaction of a stream is acted on with zeros.
+    agent.buffer.start_stream()
+    assert torch.count_nonzero(agent.buffer.recent_history(agent.config.history)) == 0
+    with pytest.raises(ValueError, match="fresh_history must lie in"):
+        Agent("circle", "rili", fresh_history=1.5, **TINY)

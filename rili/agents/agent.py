@@ -354,7 +354,8 @@ class Agent:
     def reset(self) -> tuple[np.ndarray, dict]:
         """Start the agent's next interaction: ``env.reset()``, seeded at the first of a stream
         (and, with ``random_interactions``, draw whether it is played at random; with ``random_when_failing``, only
-        after an interaction whose reward fell below the mean of the last ``FAILING_WINDOW``)."""
+        after an interaction whose reward fell below the mean of the last ``FAILING_WINDOW``; with ``fresh_history``,
+        whether the buffer's history starts afresh here)."""
         cfg = self.config
         p = cfg.random_interactions
         draw = bool(p) and self.interactions_done >= cfg.warmup
@@ -362,6 +363,9 @@ class Agent:
             returns = self.buffer.newest_returns(FAILING_WINDOW)
             draw = len(returns) > 0 and bool(returns[-1] < returns.mean())
         self._random_interaction = draw and self.rng.random() < p
+        if cfg.fresh_history and self._started and self.interactions_done >= cfg.warmup \
+                and self.rng.random() < cfg.fresh_history:
+            self.buffer.start_stream()  # the encoder's history restarts from zeros; the partner carries on
         if not self._started:
             self.buffer.start_stream()
             self._started = True

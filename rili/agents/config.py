@@ -127,6 +127,12 @@ class AgentConfig:
             random actions all the same (decided as it starts). Where the best action is one of a few orders
             (Tower's pushes) the policy's noise only tries orders near its own, and an order never tried is one
             the critic cannot know. 0: the paper's.
+        fresh_history: after warmup, the probability that a training interaction begins a new stream of the replay
+            buffer: the history the encoder reads restarts from zeros there, while the partner carries on where it is.
+            Every evaluation (and every new person, and every new partner of experiment 2) starts from no history,
+            which a training of one long stream shows only in its first k interactions; where a partner's response
+            locks in (Circle's Dynamics 2 stays wherever the robot first ends outside), those first interactions
+            decide the rest. 0: the paper's.
         random_when_failing: ``random_interactions`` applies only to an interaction that follows one whose reward fell
             below the mean of the last 100 training interactions' (a partner the policy does not serve yet): a partner
             met rarely in training (a Tower builder met in 2 % of the stream) then gets its random tries at that rate,
@@ -188,6 +194,7 @@ class AgentConfig:
     warmup: int = 20
     random_interactions: float = 0.0
     random_when_failing: bool = False
+    fresh_history: float = 0.0
     action_candidates: int = 0
     reset_at: tuple[int, ...] = ()
     updates_per_step: float = 1.0
@@ -245,6 +252,8 @@ class AgentConfig:
             (self.action_candidates >= 0, f"action_candidates must be >= 0, got {self.action_candidates}"),
             (0.0 <= self.random_interactions <= 1.0,
              f"random_interactions must lie in [0, 1] (a probability), got {self.random_interactions}"),
+            (0.0 <= self.fresh_history <= 1.0,
+             f"fresh_history must lie in [0, 1] (a probability), got {self.fresh_history}"),
             (self.min_updates_per_interaction >= 0,
              f"min_updates_per_interaction must be >= 0, got {self.min_updates_per_interaction}"),
             (self.updates_per_step >= 0, f"updates_per_step must be >= 0, got {self.updates_per_step}"),
