@@ -68,10 +68,6 @@ def test_the_entropy_target_in_the_normalised_box(env, half_width):
     assert fixed.target_entropy == pytest.approx(-fixed.act_dim + shift)
     if half_width is not None:  # Circle: -2 + 2 log 0.2 = -5.22
         assert fixed.target_entropy == pytest.approx(-2 + 2 * math.log(half_width))
-    lower = Agent(env, "sac", recipe="paper", entropy_target="normalized", entropy_per_dim=2.0, **TINY)
-    assert lower.target_entropy == pytest.approx(-2 * lower.act_dim + shift)
-    with pytest.raises(ValueError, match="entropy_per_dim must be a finite number"):
-        Agent(env, "sac", entropy_per_dim=float("nan"), **TINY)
 
 
 def test_a_checkpoint_from_before_recipes_loads_as_the_papers(tmp_path):
@@ -156,26 +152,6 @@ def test_a_layer_normed_critic_is_two_mlps_with_layer_norm():
     plain = TwinCritic(5, 2, 16)
     plain.load_state_dict(critic.state_dict())
     assert not torch.allclose(plain(x, a), q)
-
-
-def test_critics_with_unit_actions_read_the_action_rescaled_to_the_unit_box(tmp_path):
-    torch.manual_seed(0)
-    box = (np.array([-0.2, -1.0]), np.array([0.2, 3.0]))
-    critic = TwinCritic(5, 2, 16, action_box=box)
-    plain = TwinCritic(5, 2, 16)
-    plain.load_state_dict(critic.state_dict())  # the same weights: the box is no part of a checkpoint
-    x, a = torch.randn(7, 5), torch.rand(7, 2) * torch.tensor([0.4, 4.0]) + torch.tensor([-0.2, -1.0])
-    unit = (a - torch.tensor([0.0, 1.0])) / torch.tensor([0.2, 2.0])
-    torch.testing.assert_close(critic(x, a), plain(x, unit))
-    assert not torch.allclose(critic(x, a), plain(x, a))
-    # In an agent the option follows the config through a checkpoint.
-    agent = Agent("circle", "oracle", critic_unit_actions=True, **TINY)
-    agent.learn(TINY["warmup"] + 2, progress=False)
-    torch.testing.assert_close(agent.critic.action_inv_scale, torch.full((2,), 5.0))
-    loaded = Agent.load(agent.save(tmp_path / "a.pt"))
-    x = torch.randn(4, agent.critic.weights[0].shape[1] - 2)
-    torch.testing.assert_close(loaded.critic(x, a[:4, :1].repeat(1, 2) / 20), agent.critic(x, a[:4, :1].repeat(1, 2) / 20))
-    assert not Agent("circle", "oracle", **TINY).critic.normalizes_actions
 
 
 def test_the_probe_reads_a_linear_latent_and_not_noise():

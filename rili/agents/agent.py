@@ -158,8 +158,8 @@ class Agent:
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
         self.log_alpha = torch.tensor(math.log(cfg.alpha), device=dev, requires_grad=True)
-        # -dim(A) (times entropy_per_dim), against the log-probability in the action box (the paper's) or in [-1, 1]^d.
-        self.target_entropy = -cfg.entropy_per_dim * float(self.act_dim)
+        # -dim(A), either against the log-probability in the action box (the paper's) or in [-1, 1]^d.
+        self.target_entropy = -float(self.act_dim)
         if cfg.entropy_target == "normalized":
             self.target_entropy += float(np.log((self.action_high - self.action_low) / 2).sum())
         # fused: one kernel updates all of an optimiser's tensors (the same Adam, not one loop per tensor).
@@ -415,8 +415,7 @@ class Agent:
         nets: list[torch.nn.Module] = []
         if actor:
             nets.append(Actor(policy_in, self.act_dim, cfg.hidden, self.action_low, self.action_high))
-        box = (self.action_low, self.action_high) if cfg.critic_unit_actions else None
-        return nets + [TwinCritic(policy_in, self.act_dim, cfg.hidden, cfg.critic_layer_norm, box)]
+        return nets + [TwinCritic(policy_in, self.act_dim, cfg.hidden, cfg.critic_layer_norm)]
 
     @torch.no_grad()
     def reset_networks(self) -> None:

@@ -17,7 +17,6 @@ each of its changes bought is in docs/recipes.md) — so the comparison between 
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -53,16 +52,10 @@ class AgentConfig:
             the box's half-width, so on Circle (+-0.2) the target is barely below a uniform policy's
             entropy and the temperature climbs until the policy is nearly uniform. ``"normalized"``:
             in the normalised box [-1, 1]^d, i.e. the target shifted by the log half-widths.
-        entropy_per_dim: the entropy target is -dim(A) times this (1: SAC's). Above 1 the policy is tuned towards less
-            noise: its mean, the action evaluated, need not keep a margin against the noise of the actions it trains on.
         reward_feedback: the policy and critics also see the previous step's (scaled) reward of the
             current interaction (0 at its first step). The rewards reveal how far the partner is,
             so the policy can correct an imprecise latent within the interaction.
         critic_layer_norm: LayerNorm (without affine weights) after each hidden layer of the critics.
-        critic_unit_actions: the critics read each action rescaled from the action box to [-1, 1]^d (as
-            Stable-Baselines3 stores them). False (the paper's): in the box's own units, so on Circle (+-0.2) the
-            action enters the critics five times smaller than the state, and Adam's steps, of one size for every
-            weight, move the critics' sensitivity to the action five times slower.
         n_step: the critic's targets sum up to n rewards before bootstrapping, never past the end
             of the interaction (there they bootstrap into the next one's start); 1 is SAC's one-step
             target (see :func:`rili.agents.agent.n_step_targets`).
@@ -96,7 +89,8 @@ class AgentConfig:
             second small network), and that error (over the variance of z^{n+1}: one minus an R^2), times this weight,
             joins Equation 1's. The rewards of interaction n need only the partner's strategy in z^n; where it goes next
             depends on how the partner responds (Circle's Dynamics 1-3 move it differently for the same ending), which
-            the critics must know to value an influence, and which z^n then has to carry. 0: the paper's.
+            the critics must know to value an influence, and which z^n then has to carry. Not where z is a belief over
+            types (``latent_types``): a type is already a response rule. 0: the paper's.
         latent_types: where positive, and where the partners keep their strategies (the environment's
             ``fixed_strategies``: Tower's builders, each a rule among a few; Circle's partner position is no type),
             z is a belief over this many partner *types*, not an encoder's output: the decoder has one reward
@@ -171,10 +165,8 @@ class AgentConfig:
     alpha: float = 0.1
     autotune_alpha: bool = True
     entropy_target: str = "box"
-    entropy_per_dim: float = 1.0
     reward_feedback: bool = False
     critic_layer_norm: bool = False
-    critic_unit_actions: bool = False
     per_step_decoder: bool = False
     n_step: int = 1
     policy_encoder_tau: float | None = None
@@ -226,7 +218,6 @@ class AgentConfig:
             (self.alpha > 0, f"alpha must be positive, got {self.alpha}"),
             (self.entropy_target in ENTROPY_TARGETS,
              f"entropy_target must be one of {', '.join(ENTROPY_TARGETS)}, got {self.entropy_target!r}"),
-            (math.isfinite(self.entropy_per_dim), f"entropy_per_dim must be a finite number, got {self.entropy_per_dim}"),
             (self.policy_encoder_tau is None or 0 < self.policy_encoder_tau <= 1,
              f"policy_encoder_tau must lie in (0, 1] or be None, got {self.policy_encoder_tau}"),
             (self.n_step >= 1, f"n_step must be at least 1, got {self.n_step}"),

@@ -331,17 +331,9 @@ class TwinCritic(nn.Module):
 
     members = 2
 
-    def __init__(self, in_dim: int, act_dim: int, hidden: int, layer_norm: bool = False,
-                 action_box: tuple | None = None) -> None:
+    def __init__(self, in_dim: int, act_dim: int, hidden: int, layer_norm: bool = False) -> None:
         super().__init__()
         self.layer_norm = layer_norm
-        # action_box (low, high): the critics read actions rescaled from that box to [-1, 1]^d. Not in checkpoints: it
-        # follows the config and the environment.
-        self.normalizes_actions = action_box is not None
-        if action_box is not None:
-            low, high = (torch.as_tensor(b, dtype=torch.float32) for b in action_box)
-            self.register_buffer("action_center", (high + low) / 2, persistent=False)
-            self.register_buffer("action_inv_scale", 2 / (high - low), persistent=False)
         nets = [[m for m in mlp(in_dim + act_dim, hidden, 1) if isinstance(m, nn.Linear)] for _ in range(self.members)]
         self.weights = nn.ParameterList(
             nn.Parameter(torch.stack([net[i].weight.detach().t() for net in nets]).contiguous()) for i in range(3))
@@ -353,8 +345,6 @@ class TwinCritic(nn.Module):
 
         With ``grad_weights=False`` gradients reach only the inputs (the actor's step).
         (Unpacks as ``q1, q2 = critic(x, a)``.)"""
-        if self.normalizes_actions:
-            a = (a - self.action_center) * self.action_inv_scale
         xa = torch.cat([x, a], dim=-1)
         h = xa.unsqueeze(0).expand(self.members, *xa.shape)
         (w0, w1, w2), (b0, b1, b2) = self.weights, self.biases
