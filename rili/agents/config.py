@@ -229,7 +229,8 @@ class AgentConfig:
             (not (self.partner_prediction_weight > 0 and self.decoder_sees_partner),
              "partner_prediction_weight > 0 needs decoder_sees_partner=false (the decoder would predict its own "
              "input): set decoder_sees_partner=false or partner_prediction_weight=0"),
-            (self.latent_dynamics_weight >= 0, f"latent_dynamics_weight must be >= 0, got {self.latent_dynamics_weight}"),
+            (self.latent_dynamics_weight >= 0,
+             f"latent_dynamics_weight must be >= 0, got {self.latent_dynamics_weight}"),
             (self.latent_types >= 0, f"latent_types must be >= 0, got {self.latent_types}"),
             (self.latent_type_noise > 0, f"latent_type_noise must be positive, got {self.latent_type_noise}"),
             (self.latent_weight_decay >= 0, f"latent_weight_decay must be >= 0, got {self.latent_weight_decay}"),
