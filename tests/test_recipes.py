@@ -473,7 +473,7 @@ def test_the_latent_dynamics_term_predicts_the_next_latent_from_this_one_and_the
     # The term's gradient reaches the encoder (z^n must carry what it predicts), not the target z^{n+1}.
     agent.encoder.zero_grad()
     agent.latent_dynamics_error(z, w.window[:, -1], z_next).backward()
-    assert agent.encoder.head.weight.grad.abs().sum() > 0
+    assert agent.encoder.head.weight.grad.abs().sum() > 0 and not z_next.requires_grad
     # The dynamics network is part of the decoder: in its optimiser and its checkpoint.
     assert any(p is agent.decoder.dynamics[0].weight for p in agent.latent_opt.param_groups[0]["params"])
     loaded = Agent.load(agent.save(tmp_path / "a.pt"))
@@ -501,8 +501,9 @@ def test_fresh_history_restarts_the_encoders_history_while_the_partner_carries_o
             (x0, y0), (x1, y1) = strategies[n - 1].tolist(), strategies[n].tolist()
             moved = abs(math.remainder(math.atan2(y1, x1) - math.atan2(y0, x0), 2 * math.pi))
             assert min(abs(moved - step) for step in steps) < 1e-4
-    # And the encoder's history restarts: the first interaction of a stream is acted on with zeros.
-    agent.buffer.start_stream()
-    assert torch.count_nonzero(agent.buffer.recent_history(agent.config.history)) == 0
+    # And the encoder learns from those empty histories: a window whose interaction opens a stream has one.
+    w = agent.buffer.sample(64, agent.config.history, np.random.default_rng(0))
+    opens = agent.buffer.position[w.index % agent.buffer.capacity] == 0
+    assert opens.any() and torch.count_nonzero(w.history[opens]) == 0
     with pytest.raises(ValueError, match="fresh_history must lie in"):
         Agent("circle", "rili", fresh_history=1.5, **TINY)
