@@ -248,12 +248,17 @@ def test_a_run_directory_refuses_another_training(tmp_path):
 
 
 # ------------------------------------------------------------------ end to end
+# The tests below read one another's outputs in smoke_dir: one xdist worker runs them all, in order.
+SHARES_SMOKE_DIR = pytest.mark.xdist_group("experiments_smoke_dir")
+
+
 @pytest.fixture(scope="module")
 def smoke_dir(tmp_path_factory):
     return tmp_path_factory.mktemp("experiments")
 
 
 @pytest.mark.slow
+@SHARES_SMOKE_DIR
 def test_changing_partners_end_to_end(smoke_dir):
     from rili.experiments.changing_partners import DYNAMICS, METHODS, analyse_csv
 
@@ -280,6 +285,7 @@ def test_changing_partners_end_to_end(smoke_dir):
 
 
 @pytest.mark.slow
+@SHARES_SMOKE_DIR
 def test_new_partner_end_to_end(smoke_dir):
     from rili.experiments.new_partner import METHODS, analyse_csv
 
@@ -297,6 +303,7 @@ def test_new_partner_end_to_end(smoke_dir):
 
 
 @pytest.mark.slow
+@SHARES_SMOKE_DIR
 def test_the_transfer_options_benchmark_repeats_the_experiments_transfer_runs(smoke_dir):
     """benchmarks/transfer_options.py reuses experiment 2's agent and, with the budget's own options, repeats the
     experiment's RILI-Transfer runs exactly; a --set option changes them."""
@@ -340,6 +347,7 @@ def test_within_tolerance_finds_where_the_running_mean_reaches_and_stays_near_th
 
 
 @pytest.mark.slow
+@SHARES_SMOKE_DIR
 def test_user_study_end_to_end(smoke_dir):
     from rili.experiments.user_study import STUDY_COLUMNS, analyse_csv
 
@@ -358,6 +366,7 @@ def test_user_study_end_to_end(smoke_dir):
 
 
 @pytest.mark.slow
+@SHARES_SMOKE_DIR
 def test_learning_curves_end_to_end(smoke_dir):
     from rili.experiments.learning_curves import marks
 

@@ -9,7 +9,8 @@ import pytest
 
 from rili.agents import Agent
 
-pytestmark = pytest.mark.slow
+# slow; and its tests share one training (paper_rili), so one xdist worker runs them
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("paper_rili")]
 
 SMALL = dict(hidden=64, threads=1)
 # Mean cost per interaction of an agent that never moves, on Dynamics 1-3 (docs/results.md,
