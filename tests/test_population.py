@@ -46,7 +46,7 @@ def test_each_member_trains_as_the_agent_alone_with_its_seed(algorithm):
 def test_a_population_of_one_is_the_ordinary_agent_and_options_carry_through():
     options = dict(TINY, policy_encoder_tau=0.05, refine_latent=False, n_step=3, latent_weight_decay=0.01,
                    critic_layer_norm=True, encoder_per_step=True, replay_priority=0.6, reset_at=[7],
-                   latent_dynamics_weight=0.3, fresh_history=0.3)
+                   latent_dynamics_weight=0.3, fresh_history=0.3, fresh_partner=True)
     refined = dict(TINY, stability_weight=0.5, latent_dynamics_weight=0.3)  # default's refined latent, SILI's reward
     population = Population("circle", "rili", seeds=[5], **refined).learn(10, progress=False)
     alone = Agent("circle", "rili", seed=5, **refined).learn(10, progress=False)

@@ -507,3 +507,35 @@ def test_fresh_history_restarts_the_encoders_history_while_the_partner_carries_o
     assert opens.any() and torch.count_nonzero(w.history[opens]) == 0
     with pytest.raises(ValueError, match="fresh_history must lie in"):
         Agent("circle", "rili", fresh_history=1.5, **TINY)
+
+
+def test_fresh_partner_meets_a_newly_drawn_partner_where_the_history_restarts():
+    agent = Agent("circle", "rili", fresh_history=0.5, fresh_partner=True, **TINY)
+    strategies, indices = [], []
+
+    def record(a, row):
+        strategies.append(a.buffer.strategies[(a.buffer.total - 1) % a.buffer.capacity].clone())
+        indices.append(a.env.interaction_index)
+
+    agent.learn(40, progress=False, callback=record)
+    positions = agent.buffer.position[:40].tolist()
+    restarts = [n for n in range(1, 40) if positions[n] == 0]
+    assert len(restarts) >= 8
+    # The environment's stream restarts with the buffer's: a new partner, counted from its first interaction ...
+    assert [n for n in range(1, 40) if indices[n] == 0] == restarts
+    # ... found at a newly drawn angle, not one rule step (or none) from where the last partner was.
+    steps = [0.0, *agent.env.steps.values()]
+    jumps = []
+    for n in restarts:
+        (x0, y0), (x1, y1) = strategies[n - 1].tolist(), strategies[n].tolist()
+        moved = abs(math.remainder(math.atan2(y1, x1) - math.atan2(y0, x0), 2 * math.pi))
+        jumps.append(min(abs(moved - step) for step in steps) > 1e-3)
+    assert sum(jumps) >= len(restarts) - 1
+    # Between restarts the partner follows its rule as before.
+    for n in range(1, 40):
+        if n not in restarts and agent.buffer.partners[n] == agent.buffer.partners[n - 1]:
+            (x0, y0), (x1, y1) = strategies[n - 1].tolist(), strategies[n].tolist()
+            moved = abs(math.remainder(math.atan2(y1, x1) - math.atan2(y0, x0), 2 * math.pi))
+            assert min(abs(moved - step) for step in steps) < 1e-4
+    with pytest.raises(ValueError, match="fresh_partner draws a new partner where fresh_history"):
+        Agent("circle", "rili", fresh_partner=True, **TINY)

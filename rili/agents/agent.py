@@ -355,7 +355,7 @@ class Agent:
         """Start the agent's next interaction: ``env.reset()``, seeded at the first of a stream
         (and, with ``random_interactions``, draw whether it is played at random; with ``random_when_failing``, only
         after an interaction whose reward fell below the mean of the last ``FAILING_WINDOW``; with ``fresh_history``,
-        whether the buffer's history starts afresh here)."""
+        whether the buffer's history starts afresh here, and with ``fresh_partner`` the partner too)."""
         cfg = self.config
         p = cfg.random_interactions
         draw = bool(p) and self.interactions_done >= cfg.warmup
@@ -365,7 +365,9 @@ class Agent:
         self._random_interaction = draw and self.rng.random() < p
         if cfg.fresh_history and self._started and self.interactions_done >= cfg.warmup \
                 and self.rng.random() < cfg.fresh_history:
-            self.buffer.start_stream()  # the encoder's history restarts from zeros; the partner carries on
+            self.buffer.start_stream()  # the encoder's history restarts from zeros
+            if cfg.fresh_partner:  # and meets a partner drawn afresh, as an evaluation does (else it carries on)
+                return self.env.reset(seed=int(self.rng.integers(2**31 - 1)))
         if not self._started:
             self.buffer.start_stream()
             self._started = True

@@ -127,6 +127,10 @@ class AgentConfig:
             which a training of one long stream shows only in its first k interactions; where a partner's response
             locks in (Circle's Dynamics 2 stays wherever the robot first ends outside), those first interactions
             decide the rest. 0: the paper's.
+        fresh_partner: where ``fresh_history`` starts a new stream, the partner is drawn afresh too (its kind and its
+            strategy, as ``env.reset(seed=...)`` draws them, the seed from the agent's stream): the new stream begins as an
+            evaluation, a new person or experiment 2's new partner does, from no history with a partner found anywhere,
+            rather than from a partner the policy already holds where it wants it. False: the partner carries on.
         random_when_failing: ``random_interactions`` applies only to an interaction that follows one whose reward fell
             below the mean of the last 100 training interactions' (a partner the policy does not serve yet): a partner
             met rarely in training (a Tower builder met in 2 % of the stream) then gets its random tries at that rate,
@@ -187,6 +191,7 @@ class AgentConfig:
     random_interactions: float = 0.0
     random_when_failing: bool = False
     fresh_history: float = 0.0
+    fresh_partner: bool = False
     action_candidates: int = 0
     reset_at: tuple[int, ...] = ()
     updates_per_step: float = 1.0
@@ -246,6 +251,8 @@ class AgentConfig:
              f"random_interactions must lie in [0, 1] (a probability), got {self.random_interactions}"),
             (0.0 <= self.fresh_history <= 1.0,
              f"fresh_history must lie in [0, 1] (a probability), got {self.fresh_history}"),
+            (not (self.fresh_partner and self.fresh_history <= 0),
+             "fresh_partner draws a new partner where fresh_history starts a new stream: set fresh_history > 0"),
             (self.min_updates_per_interaction >= 0,
              f"min_updates_per_interaction must be >= 0, got {self.min_updates_per_interaction}"),
             (self.updates_per_step >= 0, f"updates_per_step must be >= 0, got {self.updates_per_step}"),
