@@ -482,6 +482,12 @@ def test_the_latent_dynamics_term_predicts_the_next_latent_from_this_one_and_the
         Agent("circle", "rili", latent_dynamics_weight=-1.0, **TINY)
 
 
+def angle_moved(before: torch.Tensor, after: torch.Tensor) -> float:
+    """How far a Circle partner moved round the circle (radians) between two strategies (x, y)."""
+    (x0, y0), (x1, y1) = before.tolist(), after.tolist()
+    return abs(math.remainder(math.atan2(y1, x1) - math.atan2(y0, x0), 2 * math.pi))
+
+
 def test_fresh_history_restarts_the_encoders_history_while_the_partner_carries_on():
     agent = Agent("circle", "rili", fresh_history=0.5, **TINY)
     plain = Agent("circle", "rili", **TINY)
@@ -498,8 +504,7 @@ def test_fresh_history_restarts_the_encoders_history_while_the_partner_carries_o
     partners, steps = agent.buffer.partners[:40], [0.0, *agent.env.steps.values()]
     for n in restarts:
         if partners[n] == partners[n - 1]:
-            (x0, y0), (x1, y1) = strategies[n - 1].tolist(), strategies[n].tolist()
-            moved = abs(math.remainder(math.atan2(y1, x1) - math.atan2(y0, x0), 2 * math.pi))
+            moved = angle_moved(strategies[n - 1], strategies[n])
             assert min(abs(moved - step) for step in steps) < 1e-4
     # And the encoder learns from those empty histories: a window whose interaction opens a stream has one.
     w = agent.buffer.sample(64, agent.config.history, np.random.default_rng(0))
@@ -527,15 +532,13 @@ def test_fresh_partner_meets_a_newly_drawn_partner_where_the_history_restarts():
     steps = [0.0, *agent.env.steps.values()]
     jumps = []
     for n in restarts:
-        (x0, y0), (x1, y1) = strategies[n - 1].tolist(), strategies[n].tolist()
-        moved = abs(math.remainder(math.atan2(y1, x1) - math.atan2(y0, x0), 2 * math.pi))
+        moved = angle_moved(strategies[n - 1], strategies[n])
         jumps.append(min(abs(moved - step) for step in steps) > 1e-3)
     assert sum(jumps) >= len(restarts) - 1
     # Between restarts the partner follows its rule as before.
     for n in range(1, 40):
         if n not in restarts and agent.buffer.partners[n] == agent.buffer.partners[n - 1]:
-            (x0, y0), (x1, y1) = strategies[n - 1].tolist(), strategies[n].tolist()
-            moved = abs(math.remainder(math.atan2(y1, x1) - math.atan2(y0, x0), 2 * math.pi))
+            moved = angle_moved(strategies[n - 1], strategies[n])
             assert min(abs(moved - step) for step in steps) < 1e-4
     with pytest.raises(ValueError, match="fresh_partner draws a new partner where fresh_history"):
         Agent("circle", "rili", fresh_partner=True, **TINY)
