@@ -154,6 +154,33 @@ def test_a_layer_normed_critic_is_two_mlps_with_layer_norm():
     assert not torch.allclose(plain(x, a), q)
 
 
+def test_a_fourier_critic_also_reads_sin_and_cos_of_its_input_through_fixed_frequencies():
+    torch.manual_seed(0)
+    critic = TwinCritic(5, 2, 16, fourier_features=3, fourier_scale=2.0)
+    assert critic.frequencies.shape == (7, 3) and not critic.frequencies.requires_grad
+    x, a = torch.randn(7, 5), torch.randn(7, 2)
+    q = critic(x, a)
+    (w0, w1, w2), (b0, b1, b2) = critic.weights, critic.biases
+    xa = torch.cat([x, a], -1)
+    features = torch.cat([xa, torch.sin(xa @ critic.frequencies), torch.cos(xa @ critic.frequencies)], -1)
+    for e in range(2):
+        h = torch.relu(torch.relu(features @ w0[e] + b0[e]) @ w1[e] + b1[e])
+        torch.testing.assert_close(q[e], (h @ w2[e] + b2[e]).squeeze(-1))
+    # The frequencies are kept with the weights (a checkpoint, the target critics), and they matter.
+    copy = TwinCritic(5, 2, 16, fourier_features=3, fourier_scale=2.0)
+    assert not torch.allclose(copy(x, a), q)
+    copy.load_state_dict(critic.state_dict())
+    torch.testing.assert_close(copy(x, a), q)
+    copy.frequencies.mul_(2.0)
+    assert not torch.allclose(copy(x, a), q)
+    # Without them the critic is the plain one, with the same state_dict keys as before.
+    assert "frequencies" not in TwinCritic(5, 2, 16).state_dict()
+    with pytest.raises(ValueError, match="critic_fourier_features must be >= 0"):
+        make_config("oracle", critic_fourier_features=-1)
+    with pytest.raises(ValueError, match="critic_fourier_scale must be positive"):
+        make_config("oracle", critic_fourier_scale=0.0)
+
+
 def test_the_probe_reads_a_linear_latent_and_not_noise():
     rng = np.random.default_rng(0)
     strategies = rng.normal(size=(400, 2))

@@ -417,7 +417,8 @@ class Agent:
         nets: list[torch.nn.Module] = []
         if actor:
             nets.append(Actor(policy_in, self.act_dim, cfg.hidden, self.action_low, self.action_high))
-        return nets + [TwinCritic(policy_in, self.act_dim, cfg.hidden, cfg.critic_layer_norm)]
+        return nets + [TwinCritic(policy_in, self.act_dim, cfg.hidden, cfg.critic_layer_norm,
+                                  cfg.critic_fourier_features, cfg.critic_fourier_scale)]
 
     @torch.no_grad()
     def reset_networks(self) -> None:

@@ -56,6 +56,11 @@ class AgentConfig:
             current interaction (0 at its first step). The rewards reveal how far the partner is,
             so the policy can correct an imprecise latent within the interaction.
         critic_layer_norm: LayerNorm (without affine weights) after each hidden layer of the critics.
+        critic_fourier_features: if > 0, the critics also read this many random Fourier features of their
+            input, sin and cos of (input, action) times a fixed Gaussian matrix ("Overcoming the spectral bias
+            of neural value approximation", Yang et al. 2022): a value that jumps where the robot ends (Circle's
+            unit circle) is a high frequency, which a plain MLP fits late. 0: none (the paper's).
+        critic_fourier_scale: the standard deviation of that matrix's entries (radians per unit of input).
         n_step: the critic's targets sum up to n rewards before bootstrapping, never past the end
             of the interaction (there they bootstrap into the next one's start); 1 is SAC's one-step
             target (see :func:`rili.agents.agent.n_step_targets`).
@@ -171,6 +176,8 @@ class AgentConfig:
     entropy_target: str = "box"
     reward_feedback: bool = False
     critic_layer_norm: bool = False
+    critic_fourier_features: int = 0
+    critic_fourier_scale: float = 10.0
     per_step_decoder: bool = False
     n_step: int = 1
     policy_encoder_tau: float | None = None
@@ -225,6 +232,9 @@ class AgentConfig:
              f"entropy_target must be one of {', '.join(ENTROPY_TARGETS)}, got {self.entropy_target!r}"),
             (self.policy_encoder_tau is None or 0 < self.policy_encoder_tau <= 1,
              f"policy_encoder_tau must lie in (0, 1] or be None, got {self.policy_encoder_tau}"),
+            (self.critic_fourier_features >= 0,
+             f"critic_fourier_features must be >= 0, got {self.critic_fourier_features}"),
+            (self.critic_fourier_scale > 0, f"critic_fourier_scale must be positive, got {self.critic_fourier_scale}"),
             (self.n_step >= 1, f"n_step must be at least 1, got {self.n_step}"),
             (not (self.refine_latent and self.policy_encoder_tau is not None),
              "refine_latent and policy_encoder_tau do not combine: "

@@ -144,6 +144,14 @@ class Population:
         self._critics = [p for n, p in self.params.items() if n.startswith("nets.critic.")]
         self._policy_encoder = [p for n, p in self.params.items() if n.startswith("nets.policy_encoder.")]
         self._encoder = [p for n, p in self.params.items() if n.startswith("nets.encoder.")]
+        # Buffers too (a Fourier critic's frequencies differ by member): each member runs with its own.
+        for name in nets:
+            per_member = [dict(m.modules()[name].named_buffers()) for m in members]
+            for bname in per_member[0]:
+                stacked = torch.stack([pm[bname] for pm in per_member])
+                for k, pm in enumerate(per_member):
+                    pm[bname].data = stacked.data[k]
+                self.params[f"nets.{name}.{bname}"] = stacked
         # One Adam per member optimiser, over the stacked tensors, with the members' states stacked.
         self.optimisers: dict[str, torch.optim.Optimizer] = {}
         for attr in OPTIMISERS:
