@@ -60,7 +60,8 @@ class AgentConfig:
             input, sin and cos of (input, action) times a fixed Gaussian matrix ("Overcoming the spectral bias
             of neural value approximation", Yang et al. 2022): a value that jumps where the robot ends (Circle's
             unit circle) is a high frequency, which a plain MLP fits late. 0: none (the paper's).
-        critic_fourier_scale: the standard deviation of that matrix's entries (radians per unit of input).
+        critic_fourier_scale: the standard deviation of that matrix's entries (radians per unit of input; 3 measured
+            best on the Circle Oracle, 10 much worse: docs/recipes.md).
         n_step: the critic's targets sum up to n rewards before bootstrapping, never past the end
             of the interaction (there they bootstrap into the next one's start); 1 is SAC's one-step
             target (see :func:`rili.agents.agent.n_step_targets`).
@@ -177,7 +178,7 @@ class AgentConfig:
     reward_feedback: bool = False
     critic_layer_norm: bool = False
     critic_fourier_features: int = 0
-    critic_fourier_scale: float = 10.0
+    critic_fourier_scale: float = 3.0
     per_step_decoder: bool = False
     n_step: int = 1
     policy_encoder_tau: float | None = None

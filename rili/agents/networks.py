@@ -335,7 +335,7 @@ class TwinCritic(nn.Module):
     members = 2
 
     def __init__(self, in_dim: int, act_dim: int, hidden: int, layer_norm: bool = False,
-                 fourier_features: int = 0, fourier_scale: float = 10.0) -> None:
+                 fourier_features: int = 0, fourier_scale: float = 3.0) -> None:
         super().__init__()
         self.layer_norm = layer_norm
         width = in_dim + act_dim + 2 * fourier_features
