@@ -73,6 +73,15 @@ def member_dirs(directory: str | os.PathLike) -> dict[int, Path]:
     return {int(seed): Path(directory) / path for seed, path in zip(record["seeds"], record["members"])}
 
 
+def stacked_views(tensors: list[torch.Tensor]) -> torch.Tensor:
+    """The members' ``tensors`` stacked into one (with the first's requires_grad), each member's becoming a view of
+    its slice, so that what is stepped in place is what every member acts with."""
+    stacked = torch.stack([t.detach() for t in tensors]).requires_grad_(tensors[0].requires_grad)
+    for k, t in enumerate(tensors):
+        t.data = stacked.data[k]
+    return stacked
+
+
 class _Networks(nn.Module):
     """The lead member's networks as one module, so that ``functional_call`` can run any of their
     methods under another member's weights: ``forward(fn, *args)`` is ``fn(*args)``."""
@@ -131,15 +140,9 @@ class Population:
         for name in nets:
             per_member = [dict(m.modules()[name].named_parameters()) for m in members]
             for pname, first in per_member[0].items():
-                stacked = torch.stack([pm[pname].detach() for pm in per_member]).requires_grad_(first.requires_grad)
-                for k, pm in enumerate(per_member):
-                    pm[pname].data = stacked.data[k]
-                self.params[f"nets.{name}.{pname}"] = stacked
-                stacked_of[id(first)] = stacked
-        self.log_alpha = torch.stack([m.log_alpha.detach() for m in members]).requires_grad_(True)
-        stacked_of[id(lead.log_alpha)] = self.log_alpha
-        for k, m in enumerate(members):
-            m.log_alpha.data = self.log_alpha.data[k]
+                stacked = stacked_views([pm[pname] for pm in per_member])
+                self.params[f"nets.{name}.{pname}"] = stacked_of[id(first)] = stacked
+        self.log_alpha = stacked_of[id(lead.log_alpha)] = stacked_views([m.log_alpha for m in members])
         self._targets = [p for n, p in self.params.items() if n.startswith("nets.critic_target.")]
         self._critics = [p for n, p in self.params.items() if n.startswith("nets.critic.")]
         self._policy_encoder = [p for n, p in self.params.items() if n.startswith("nets.policy_encoder.")]
@@ -148,10 +151,7 @@ class Population:
         for name in nets:
             per_member = [dict(m.modules()[name].named_buffers()) for m in members]
             for bname in per_member[0]:
-                stacked = torch.stack([pm[bname] for pm in per_member])
-                for k, pm in enumerate(per_member):
-                    pm[bname].data = stacked.data[k]
-                self.params[f"nets.{name}.{bname}"] = stacked
+                self.params[f"nets.{name}.{bname}"] = stacked_views([pm[bname] for pm in per_member])
         # One Adam per member optimiser, over the stacked tensors, with the members' states stacked.
         self.optimisers: dict[str, torch.optim.Optimizer] = {}
         for attr in OPTIMISERS:
