@@ -36,7 +36,10 @@ def test_a_recipe_tunes_one_environment_under_the_overrides(tmp_path):
     share = tower["random_interactions"]
     assert make_config("rili", env="tower").random_interactions == share > AgentConfig.random_interactions
     assert make_config("oracle", env="rili/Tower-v0").random_interactions == share
-    assert make_config("rili", env="circle") == make_config("rili")  # no entries for Circle
+    circle = make_config("rili", env="circle")
+    assert circle.fresh_partner and circle.fresh_history > 0 and circle.latent_dynamics_weight > 0
+    assert not make_config("rili").fresh_partner and not make_config("rili", env="circle-n").fresh_partner
+    assert not make_config("rili", "paper", env="circle").fresh_partner
     assert make_config("oracle", env="driving").critic_layer_norm and not make_config("oracle").critic_layer_norm
     assert not make_config("oracle", "paper", env="driving").critic_layer_norm
     assert make_config("rili", "paper", env="tower") == make_config("rili", "paper")  # nor in the paper's recipe
