@@ -433,7 +433,8 @@ def test_a_latent_is_refined_only_where_an_interaction_has_steps_after_its_first
 
 @pytest.mark.parametrize("per_step_decoder", [False, True])
 def test_each_refined_latent_is_trained_on_the_rewards_still_to_come(per_step_decoder):
-    agent = Agent("circle", "rili", refine_latent=True, per_step_decoder=per_step_decoder, **TINY)
+    agent = Agent("circle", "rili", refine_latent=True, per_step_decoder=per_step_decoder, latent_dynamics_weight=0.0,
+                  **TINY)  # the loss below is the rewards' alone
     assert agent.decoder.per_step == per_step_decoder
     agent.learn(TINY["warmup"] + 1, progress=False)
     w = agent.buffer.sample(5, agent.config.history, agent.rng)
@@ -486,7 +487,7 @@ def test_a_refined_latent_is_what_the_policy_acts_on_and_it_survives_a_checkpoin
 def test_the_latent_dynamics_term_predicts_the_next_latent_from_this_one_and_the_interaction(refine, tmp_path):
     weight = 0.5
     agent = Agent("circle", "rili", refine_latent=refine, latent_dynamics_weight=weight, **TINY)
-    plain = Agent("circle", "rili", refine_latent=refine, **TINY)
+    plain = Agent("circle", "rili", refine_latent=refine, latent_dynamics_weight=0.0, **TINY)
     assert plain.decoder.dynamics is None and agent.decoder.dynamics is not None
     agent.learn(TINY["warmup"] + 2, progress=False)
     state = {k: v for k, v in agent.decoder.state_dict().items() if not k.startswith("dynamics.")}
@@ -519,8 +520,8 @@ def angle_moved(before: torch.Tensor, after: torch.Tensor) -> float:
 
 
 def test_fresh_history_restarts_the_encoders_history_while_the_partner_carries_on():
-    agent = Agent("circle", "rili", fresh_history=0.5, **TINY)
-    plain = Agent("circle", "rili", **TINY)
+    agent = Agent("circle", "rili", fresh_history=0.5, fresh_partner=False, **TINY)
+    plain = Agent("circle", "rili", fresh_history=0.0, fresh_partner=False, **TINY)
     strategies = []
     agent.learn(40, progress=False, callback=lambda a, row: strategies.append(a.buffer.strategies[
         (a.buffer.total - 1) % a.buffer.capacity].clone()))
@@ -571,4 +572,4 @@ def test_fresh_partner_meets_a_newly_drawn_partner_where_the_history_restarts():
             moved = angle_moved(strategies[n - 1], strategies[n])
             assert min(abs(moved - step) for step in steps) < 1e-4
     with pytest.raises(ValueError, match="fresh_partner draws a new partner where fresh_history"):
-        Agent("circle", "rili", fresh_partner=True, **TINY)
+        Agent("circle", "rili", fresh_history=0.0, fresh_partner=True, **TINY)

@@ -125,6 +125,12 @@ class Reference:
                 loss = loss / (b * h * (h + 1) / 2)
             else:
                 loss = self.step_errors(trajectory, z, rewards, w.next_obs).mean()
+            if cfg.latent_dynamics_weight > 0:  # z^n and interaction n predict z^{n+1}, error over its batch variance
+                z_n = z[:, 0] if z.dim() == 3 else z
+                target = z_next.detach()  # a target: no gradient into the encoder through z^{n+1}
+                predicted = self.decoder.dynamics(torch.cat([z_n, w.window[:, -1]], dim=-1))
+                error = ((predicted - target) ** 2).sum(-1).mean() / max(target.var(0).sum().item(), 0.1)
+                loss = loss + cfg.latent_dynamics_weight * error
             self.latent_opt.zero_grad()
             loss.backward()
             self.latent_opt.step()
