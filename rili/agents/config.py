@@ -11,7 +11,7 @@ rili     a learned latent from a GRU over the last k = 4 interactions
 A new variant is one more entry in :data:`ALGORITHMS`. Every algorithm trains under one of the
 :data:`RECIPES` — ``paper`` (the paper's setting exactly) or ``default`` (faster learning; what
 each of its changes bought is in docs/recipes.md) — so the comparison between algorithms stays fair;
-:data:`ENV_RECIPES` holds a recipe's values for one environment alone (``default`` on Tower and Driving).
+:data:`ENV_RECIPES` holds a recipe's values for one environment alone (``default`` on Tower, Driving and Circle).
 """
 
 from __future__ import annotations
@@ -340,7 +340,7 @@ ENV_RECIPES: dict[str, dict[str, dict[str, Any]]] = {
         # and its first interactions decide where Dynamics 2 gets held for the rest of it; a training of one long stream
         # shows that start once. One interaction in 50 starts a fresh history with a freshly drawn partner, and the
         # decoder also predicts the next z, so z knows how the partner responds. RILI, 3 seeds at 3 000: 193.4 / 176.9 /
-        # 185.4 (median 185.4) against 197 / 217 / 230 without (docs/recipes.md, "A fresh partner at each fresh history").
+        # 185.4 (median 185.4) against 197 / 217 / 230 without (docs/recipes.md, "The same at one restart in 50").
         "circle": {"fresh_history": 0.02, "fresh_partner": True, "latent_dynamics_weight": 0.02},
     },
 }
