@@ -11,7 +11,8 @@ rili     a learned latent from a GRU over the last k = 4 interactions
 A new variant is one more entry in :data:`ALGORITHMS`. Every algorithm trains under one of the
 :data:`RECIPES` — ``paper`` (the paper's setting exactly) or ``default`` (faster learning; what
 each of its changes bought is in docs/recipes.md) — so the comparison between algorithms stays fair;
-:data:`ENV_RECIPES` holds a recipe's values for one environment alone (``default`` on Tower, Driving and Circle).
+:data:`ENV_RECIPES` holds a recipe's values for one environment alone (``default`` on Tower, Driving and
+Circle).
 """
 
 from __future__ import annotations
