@@ -12,8 +12,9 @@ from rili.plots import plot_training, read_costs
 # Mean cost per interaction of an agent that never moves, on Dynamics 1-3 (measured beside the
 # authors' implementation: docs/results.md, "The authors' implementation, measured here").
 STAND_STILL_COST = 1064
-# Enough for the default recipe's cost to fall by three quarters (docs/recipes.md): 1 100 s of training on one
-# thread (session 13, AMD EPYC, beside another training), evaluation 199 / 214 / 311 against the never-moving 1 064.
+# Enough for the default recipe's cost to fall by three quarters (docs/recipes.md): about 1 100 s of training on one
+# thread (session 13, AMD EPYC, beside another training); evaluation 156 / 226 / 332 (session 25) against the
+# never-moving 1 064.
 DEFAULT_INTERACTIONS = 1500
 
 
