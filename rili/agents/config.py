@@ -337,11 +337,12 @@ ENV_RECIPES: dict[str, dict[str, dict[str, Any]]] = {
         # or more) with small steering costs. Measured, 3 seeds each at 3 000: the Oracle 15.8 (median) against
         # 17.5 without, RILI 16.6-17.3 against 16.8-18.2, at no extra time (docs/recipes.md, "LayerNorm critics").
         "driving": {"critic_layer_norm": True},
-        # Circle: an evaluation (and a new person, experiment 2) starts from an empty history and a partner found anywhere,
-        # and its first interactions decide where Dynamics 2 gets held for the rest of it; a training of one long stream
-        # shows that start once. One interaction in 50 starts a fresh history with a freshly drawn partner, and the
-        # decoder also predicts the next z, so z knows how the partner responds. RILI, 3 seeds at 3 000: 193.4 / 176.9 /
-        # 185.4 (median 185.4) against 197 / 217 / 230 without (docs/recipes.md, "The same at one restart in 50").
+        # Circle: an evaluation (and a new person, experiment 2) starts from an empty history and a partner found
+        # anywhere, and its first interactions decide where Dynamics 2 gets held for the rest of it; a training of one
+        # long stream shows that start once. One interaction in 50 starts a fresh history with a freshly drawn partner,
+        # and the decoder also predicts the next z, so z knows how the partner responds. 3 seeds at 3 000: RILI 193.4 /
+        # 176.9 / 185.4 (median 185.4) against 197 / 217 / 230 without, the Oracle 130.4 (median) against 153.4
+        # (docs/recipes.md, "The same at one restart in 50", "The Oracle under Circle's entry").
         "circle": {"fresh_history": 0.02, "fresh_partner": True, "latent_dynamics_weight": 0.02},
     },
 }
