@@ -212,6 +212,20 @@ def test_scratch_and_resume_train_on_the_new_partner_alone(tiny_agent, method):
     assert all(torch.equal(after[i]["exp_avg"], optimiser["state"][i]["exp_avg"]) for i in after)
 
 
+@pytest.mark.parametrize("method", ["scratch", "resume"])
+def test_the_new_partner_is_one_stream_even_where_training_started_afresh(method):
+    """Circle's default restarts the stream in training (fresh_history, fresh_partner); adapting to the new partner
+    does not: its interactions are one stream with one partner, as RILI-Transfer's are."""
+    trained = Agent("circle", "rili", seed=0, **{**TINY, "recipe": "default"}, fresh_history=0.5)
+    assert trained.config.fresh_partner
+    trained.learn(12, progress=False)
+    adapted = adapt(trained, "new", method, interactions=30, seed=1, progress=False).agent
+    assert adapted.config.fresh_history == 0 and not adapted.config.fresh_partner
+    assert adapted.buffer.position[:30].tolist() == list(range(30))  # no restart of the history
+    assert adapted.env.interaction_index == 29  # nor of the partner's stream
+    assert trained.config.fresh_history == 0.5  # the caller's agent keeps its configuration
+
+
 def test_resume_starts_from_the_trained_networks_and_scratch_does_not(tiny_agent):
     # One interaction, no update yet (a window needs two interactions).
     resume = adapt(tiny_agent, "new", "resume", interactions=1, seed=2, progress=False).agent

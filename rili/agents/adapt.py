@@ -7,7 +7,7 @@ with Dynamics 1-3 against a partner it has never met and compares three ways to 
   a bank of trajectories from the original partners is ranked by the decoder under the
   predicted z, and the encoder and decoder adapt on the new partner's interactions;
 - ``scratch`` (RILI-Scratch): a fresh agent of the same configuration, trained on the new
-  partner alone;
+  partner alone (in one stream: without the training's fresh starts, ``fresh_history``);
 - ``resume`` (RILI-Resume): the trained encoder, decoder, policy and critics (and their
   optimisers) keep training with full RILI updates, on a fresh buffer of the new partner's data.
 
@@ -132,6 +132,9 @@ def adapt(agent: Agent, partner: str, method: str, interactions: int = 500, seed
         rewards = [r["reward"] for r in records]
     else:
         config = agent.config.to_dict()
+        # The new partner's interactions are one stream, as RILI-Transfer's and a person's are: a training's fresh
+        # starts (fresh_history, fresh_partner: a training device for the original partners) would restart it.
+        config.update(fresh_history=0.0, fresh_partner=False)
         if method == "resume":
             config["warmup"] = 0  # the trained policy acts from the first interaction
         adapted = Agent(agent.env_name, agent.algorithm, seed=seed, env_kwargs=kwargs, **config)
