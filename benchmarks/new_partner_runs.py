@@ -1,0 +1,59 @@
+"""Experiment 2 on a trained agent of your choice: RILI-Transfer, Scratch and Resume with the new partner.
+
+    python benchmarks/new_partner_runs.py pretrained:circle --methods scratch --runs 5 --interactions 500
+
+adapts the agent (a checkpoint, a run directory or ``pretrained:NAME``) to the ``new`` partner ``--runs`` times per
+method (run r seeded with r, as ``rili experiment new-partner`` does; RILI-Transfer with ``--budget``'s options) and
+prints one JSON line per method: the reward per interaction over the first and last fifth and the whole run (means
+over the runs, and the standard deviation of the runs' means), and where the runs' mean curve comes within 10 % of
+its last fifth, first and for good (``within_tolerance``, as the experiment's stats.md gives it). ``--save`` writes
+the rewards (runs x interactions) per method as .npy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from rili.agents import Agent
+from rili.agents.adapt import METHODS, adapt
+from rili.experiments.budgets import get_budget
+from rili.experiments.new_partner import PARTNER, within_tolerance
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("agent", help="checkpoint, run directory or pretrained:NAME")
+    parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
+    parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument("--interactions", type=int, default=500)
+    parser.add_argument("--budget", default="paper", help="whose RILI-Transfer options (bank size, exploration)")
+    parser.add_argument("--save", help="write each method's rewards here ({method} in the path)")
+    args = parser.parse_args()
+    options = get_budget(args.budget).transfer
+    for method in args.methods:
+        started, curves = time.perf_counter(), []
+        for run in range(args.runs):
+            result = adapt(Agent.load(args.agent), PARTNER, method, interactions=args.interactions, seed=run,
+                           progress=False, **(options if method == "transfer" else {}))
+            curves.append(result.rewards)
+        rewards = np.stack(curves)
+        if args.save:
+            np.save(args.save.format(method=method), rewards)
+        fifth = max(1, args.interactions // 5)
+        means = rewards.mean(1)
+        first, settled = within_tolerance(rewards.mean(0), fifth)
+        print(json.dumps({"agent": args.agent, "method": method, "runs": args.runs, "interactions": args.interactions,
+                          "first_fifth": round(float(rewards[:, :fifth].mean()), 1),
+                          "last_fifth": round(float(rewards[:, -fifth:].mean()), 1),
+                          "all": round(float(means.mean()), 1), "sd_of_run_means": round(float(means.std(ddof=1)), 1)
+                          if args.runs > 1 else None,
+                          "within_10_percent_first": first, "within_10_percent_for_good": settled,
+                          "seconds": round(time.perf_counter() - started)}), flush=True)
+
+
+if __name__ == "__main__":
+    main()
