@@ -317,3 +317,26 @@ def test_transfer_adapts_to_the_new_partner_faster_than_scratch(circle_rili_dyna
                                     .rewards.mean() for s in seeds]))
              for method in ("transfer", "scratch")}
     assert means["transfer"] > means["scratch"], means
+
+
+def test_the_new_partner_benchmark_summarises_each_methods_runs(tiny_run, tmp_path):
+    """benchmarks/new_partner_runs.py: one JSON line per method, its figures those of the rewards it saves."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "new_partner_runs.py"
+    done = subprocess.run([sys.executable, str(script), str(tiny_run), "--runs", "2", "--interactions", "5",
+                           "--budget", "smoke", "--save", str(tmp_path / "{method}.npy")],
+                          check=True, capture_output=True, text=True, timeout=600)
+    rows = [json.loads(line) for line in done.stdout.strip().splitlines()]
+    assert [row["method"] for row in rows] == list(METHODS)
+    for row in rows:
+        rewards = np.load(tmp_path / f"{row['method']}.npy")
+        assert rewards.shape == (2, 5) and (rewards < 0).all()
+        assert row["all"] == pytest.approx(rewards.mean(), abs=0.06)
+        assert row["first_fifth"] == pytest.approx(rewards[:, 0].mean(), abs=0.06)
+    # Run r is seeded with r, as the experiment's: the same as adapt() called directly.
+    direct = adapt(Agent.load(tiny_run), "new", "scratch", interactions=5, seed=1, progress=False).rewards
+    np.testing.assert_allclose(np.load(tmp_path / "scratch.npy")[1], direct)
