@@ -34,10 +34,11 @@ def main() -> None:
     parser.add_argument("--save", help="write each method's rewards here ({method} in the path)")
     args = parser.parse_args()
     options = get_budget(args.budget).transfer
+    agent = Agent.load(args.agent)  # adapt() leaves it unmodified: every run starts from the same agent
     for method in args.methods:
         started, curves = time.perf_counter(), []
         for run in range(args.runs):
-            result = adapt(Agent.load(args.agent), PARTNER, method, interactions=args.interactions, seed=run,
+            result = adapt(agent, PARTNER, method, interactions=args.interactions, seed=run,
                            progress=False, **(options if method == "transfer" else {}))
             curves.append(result.rewards)
         rewards = np.stack(curves)
