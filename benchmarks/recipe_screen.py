@@ -36,7 +36,8 @@ def main() -> None:
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
     parser.add_argument("--env-set", nargs="*", default=[], metavar="KEY=VALUE",
                         help="environment arguments, e.g. observe_tower=true")
-    parser.add_argument("--save", help="write the agent's checkpoint here at every mark ({mark} in the path: one file per mark)")
+    parser.add_argument("--save",
+                        help="write the agent's checkpoint here at every mark ({mark} in the path: one file per mark)")
     args = parser.parse_args()
     agent = Agent(args.env, args.algorithm, seed=args.seed, recipe=args.recipe, threads=1,
                   env_kwargs=overrides(args.env_set), **overrides(args.set))

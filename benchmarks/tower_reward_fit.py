@@ -46,7 +46,8 @@ def main() -> None:
             x_held, y_held = interactions(2000, closeness, ranks, rng)
             model = MLPRegressor(hidden_layer_sizes=(256, 256), max_iter=300, early_stopping=True, random_state=0)
             predicted = model.fit(x, y).predict(x_held)
-            print(json.dumps({"closeness": closeness, "ranks": ranks, "heldout_r2": round(r2_score(y_held, predicted), 3),
+            print(json.dumps({"closeness": closeness, "ranks": ranks,
+                              "heldout_r2": round(r2_score(y_held, predicted), 3),
                               "heldout_rmse": round(float(np.sqrt(np.mean((y_held - predicted) ** 2))), 3),
                               "constant_rmse": round(float(y_held.std()), 3)}), flush=True)
 

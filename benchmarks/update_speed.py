@@ -400,7 +400,8 @@ def bench_population_training(size: int, interactions: int, repeats: int, **over
         start = time.perf_counter()
         population.learn(interactions, progress=False)
         population_s.append(time.perf_counter() - start)
-    return {"size": size, "interactions": interactions, "overrides": overrides, "alone_s": median(alone_s), "population_s": median(population_s),
+    return {"size": size, "interactions": interactions, "overrides": overrides, "alone_s": median(alone_s),
+            "population_s": median(population_s),
             "population_over_alone": median([p / a for p, a in zip(population_s, alone_s)]),
             "member_interactions_per_s": size * interactions / median(population_s),
             "alone_interactions_per_s": interactions / median(alone_s)}
@@ -462,7 +463,8 @@ def population_table(result: dict) -> str:
         lines.append(f"  training ({'paper sizes' if not t['overrides'] else t['overrides']}): {t['interactions']} "
                      f"interactions of a population of {t['size']} take {t['population_over_alone']:.2f}x one agent's "
                      f"({t['population_s']:.1f} s against {t['alone_s']:.1f} s): "
-                     f"{t['member_interactions_per_s']:.2f} member interactions/s against {t['alone_interactions_per_s']:.2f}")
+                     f"{t['member_interactions_per_s']:.2f} member interactions/s against "
+                     f"{t['alone_interactions_per_s']:.2f}")
     if pop.get("memory"):
         m = pop["memory"]
         lines.append(f"  memory: a population of {m['size']} with {m['interactions_per_member']} interactions per "
@@ -471,7 +473,8 @@ def population_table(result: dict) -> str:
 
 
 def table(result: dict) -> str:
-    lines = [f"rili update speed - torch {result['torch']} on {result.get('device', 'cpu')}, {result['threads']} thread(s) "
+    lines = [f"rili update speed - torch {result['torch']} on {result.get('device', 'cpu')}, "
+             f"{result['threads']} thread(s) "
              f"(OpenMP wait {result.get('omp_wait_policy', '?')}), "
              f"{result['cpus']} CPUs, load average {result['load_before']:.1f} -> {result['load_after']:.1f}",
              f"dense 500x256x256 matmul: {result['updates']['matmul_gflops']:.0f} GFLOP/s", "",

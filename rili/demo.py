@@ -20,8 +20,8 @@ DEFAULT_INTERACTIONS = 1500
 
 def run_demo(out: str | Path = "demo", interactions: int = DEFAULT_INTERACTIONS, seed: int = 0,
              progress: bool = True) -> dict:
-    """Train RILI (the default recipe) on Circle with Dynamics 1-3 (switching with probability 0.01) for ``interactions``,
-    then write ``training.png`` (cost against interaction), ``rili-circle.gif`` (the learned behaviour
+    """Train RILI (the default recipe) on Circle with Dynamics 1-3 (switching with probability 0.01) for
+    ``interactions``, then write ``training.png`` (cost against interaction), ``rili-circle.gif`` (the learned behaviour
     with each partner) and ``evaluation.txt``. A rerun resumes the run in ``out/run``."""
     out = Path(out)
     run_dir = out / "run"

@@ -107,7 +107,8 @@ def ship(run_dir: str | os.PathLike, name: str, keep: int = 1000, evaluate: int 
 if __name__ == "__main__":
     import argparse
 
-    parser = argparse.ArgumentParser(prog="python -m rili.pretrained", description="ship a trained run as pretrained:NAME")
+    parser = argparse.ArgumentParser(prog="python -m rili.pretrained",
+                                     description="ship a trained run as pretrained:NAME")
     parser.add_argument("run", help="the run directory to ship")
     parser.add_argument("name", choices=list(MODELS))
     parser.add_argument("--keep", type=int, default=1000, help="replay-buffer interactions kept")

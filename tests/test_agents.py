@@ -631,8 +631,8 @@ def test_files_written_atomically_get_the_usual_mode(tmp_path):
 
 
 def test_a_rollout_returns_the_actions_it_played():
-    """``rollout`` returns, per interaction, the (H, act) actions played with its costs (what benchmarks/tower_failures.py
-    reads): replaying them open loop from the same seed gives the same costs."""
+    """``rollout`` returns, per interaction, the (H, act) actions played with its costs (what
+    benchmarks/tower_failures.py reads): replaying them open loop from the same seed gives the same costs."""
     agent = Agent("circle", "rili", seed=0, **TINY)
     result = agent.rollout(agent.make_env("dynamics1"), 3, seed=7)
     assert [a.shape for a in result["actions"]] == [(agent.horizon, agent.act_dim)] * 3

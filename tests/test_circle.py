@@ -10,8 +10,12 @@ from rili.envs.circle import DEFAULT_STEPS
 
 from conftest import run_interaction
 
-INSIDE = lambda t: np.zeros(2)  # stays at (0, 0.5): inside the circle
-OUTSIDE = lambda t: np.array([0.0, 0.2])  # ends at (0, 2.5): outside
+def INSIDE(t):  # stays at (0, 0.5): inside the circle
+    return np.zeros(2)
+
+
+def OUTSIDE(t):  # ends at (0, 2.5): outside
+    return np.array([0.0, 0.2])
 
 
 def angle_after(partner, action_fn, steps=None):

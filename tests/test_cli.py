@@ -65,7 +65,8 @@ def test_render_random_actions(env, tmp_path, capsys):
     (["experiment", "learning-curves", "--recipe", "fast", "--budget", "smoke"], "unknown recipe 'fast'"),
     (["evaluate", "/nonexistent/run"], "no checkpoint"),
     (["train", "--resume", "/nonexistent/run"], "not a run directory"),
-    (["train", "circle", "rili", "--device", "cpu", "--set", "device=cuda"], "--device cpu and --set device=cuda disagree"),
+    (["train", "circle", "rili", "--device", "cpu", "--set", "device=cuda"],
+     "--device cpu and --set device=cuda disagree"),
     (["train", "circle", "sac", "--seeds", "1", "1"], "--seeds: seeds must differ, got [1] more than once"),
     (["train", "circle", "sac", "--seeds", "0", "-3"], "--seeds: seeds must be >= 0"),
     (["train", "circle", "sac", "--seed", "1", "--seeds", "2"], "give --seed or --seeds, not both"),
@@ -116,7 +117,8 @@ def test_corrupt_checkpoint_is_one_clear_line(tmp_path, capsys):
 
 def test_refuses_to_overwrite_a_run(tmp_path, capsys):
     out = tmp_path / "run"
-    assert run(capsys, "train", "circle", "sac", "--interactions", "4", "--out", str(out), "--no-progress", *TINY)[0] == 0
+    assert run(capsys, "train", "circle", "sac", "--interactions", "4", "--out", str(out), "--no-progress",
+               *TINY)[0] == 0
     code, _, err = run(capsys, "train", "circle", "sac", "--interactions", "4", "--out", str(out), "--no-progress")
     assert code == 2 and "--resume" in err
 

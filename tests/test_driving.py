@@ -199,7 +199,9 @@ def test_no_lateral_position_is_safe_from_every_merge_lane():
 
 
 def test_timing_constants_agree_with_the_geometry():
-    gap = lambda t: driving.START_GAP - (driving.EGO_SPEED - driving.PARTNER_SPEED) * t
+    def gap(t):
+        return driving.START_GAP - (driving.EGO_SPEED - driving.PARTNER_SPEED) * t
+
     assert ALONGSIDE == tuple(t for t in range(1, driving.HORIZON + 1) if abs(gap(t)) < driving.CAR_LENGTH)
     assert MERGE_STEP == ALONGSIDE[0] and gap(PASS_STEP) == 0.0
     assert rili.make("driving").horizon == 10

@@ -208,7 +208,8 @@ def _app_like_export(between: bool) -> pd.DataFrame:
                     good = condition == "transfer" and i > 3
                     reward = -200.0 * rng.integers(0, 2 if good else 5)
                     rows.append({"participant": person, "condition": condition, "dynamics": group,
-                                 "mode": "study", "interaction": i, "reward": reward, "tower": "yellow red green purple"})
+                                 "mode": "study", "interaction": i, "reward": reward,
+                                 "tower": "yellow red green purple"})
     return pd.DataFrame(rows)
 
 
@@ -407,7 +408,8 @@ def test_learning_curves_end_to_end(smoke_dir):
                          envs=["circle"], recipe=["default"], seeds=2)
     frame = pd.read_csv(two["csv"])
     assert set(frame["seed"]) == {0, 1} and set(frame["interactions"]) == set(points)
-    assert (smoke_dir / "runs2" / "learning-curves" / "populations" / "circle-rili-default-s0-1" / "population.json").exists()
+    assert (smoke_dir / "runs2" / "learning-curves" / "populations" / "circle-rili-default-s0-1"
+            / "population.json").exists()
     assert (smoke_dir / "runs2" / "learning-curves" / "circle-rili-default-s1" / "curve.json").exists()
 
 

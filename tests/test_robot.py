@@ -125,7 +125,8 @@ def first_seed_with_goal(env, goal):
     raise AssertionError("no seed starts on that goal")
 
 
-@pytest.mark.parametrize("partner, bonus_goal", [("dynamics1", RIGHT), ("dynamics2", RIGHT), ("dynamics3", RIGHT), ("new", MIDDLE)])
+@pytest.mark.parametrize("partner, bonus_goal",
+                         [("dynamics1", RIGHT), ("dynamics2", RIGHT), ("dynamics3", RIGHT), ("new", MIDDLE)])
 def test_reward_is_distance_plus_bonus_on_the_bonus_goal(partner, bonus_goal):
     env = rili.make("robot", partners=[partner], bonus=15.0)
     assert env.bonus_goals == {partner: bonus_goal} and DEFAULT_BONUS_GOALS[partner] == bonus_goal

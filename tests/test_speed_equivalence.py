@@ -138,7 +138,8 @@ class Reference:
             z, z_next = z.detach(), z_next.detach()
             if cfg.policy_encoder_tau is not None:  # the policy reads a slow copy's z
                 with torch.no_grad():
-                    z, z_next = self.encode(w.history, self.policy_encoder), self.encode(w.next_history, self.policy_encoder)
+                    z, z_next = (self.encode(w.history, self.policy_encoder),
+                                 self.encode(w.next_history, self.policy_encoder))
         elif cfg.latent == "oracle":
             z, z_next = w.strategy, w.next_strategy
         else:
@@ -340,7 +341,8 @@ def test_the_speed_benchmark_runs_and_reports_every_part(tmp_path):
         row = result["updates"]["algorithms"][name]
         assert row["gflop_per_update"] > 0.5  # paper sizes: about 1.1-1.3 GFLOP
         assert row["ratio_to_floor"] > 1.0 and row["matmuls_per_update"] > 10
-    assert result["updates"]["algorithms"]["rili"]["gflop_per_update"] > result["updates"]["algorithms"]["sac"]["gflop_per_update"]
+    assert (result["updates"]["algorithms"]["rili"]["gflop_per_update"]
+            > result["updates"]["algorithms"]["sac"]["gflop_per_update"])
     own = result["updates"]["algorithms"]["rili (default's sizes)"]  # what `rili train circle rili` runs: wider
     assert own["gflop_per_update"] > result["updates"]["algorithms"]["rili"]["gflop_per_update"]
     assert own["updates_per_interaction"] == 10 and own["ratio_to_floor"] > 1.0

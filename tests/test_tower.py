@@ -78,7 +78,8 @@ def test_env_human_is_noisy_where_blocks_are_close():
 
 @pytest.mark.parametrize(
     "tower, reward",
-    [((0, 1, 2, 3), 0.0), ((0, 1, 3, 2), -400.0), ((1, 0, 3, 2), -800.0), ((3, 2, 1, 0), -800.0), ((0, 2, 1, 3), -400.0)],
+    [((0, 1, 2, 3), 0.0), ((0, 1, 3, 2), -400.0), ((1, 0, 3, 2), -800.0), ((3, 2, 1, 0), -800.0),
+     ((0, 2, 1, 3), -400.0)],
 )
 def test_reward_values(tower, reward):
     assert tower_reward(tower, (0, 1, 2, 3)) == reward
@@ -178,7 +179,8 @@ def test_invalid_fill_order_from_a_user_partner():
         env.reset(seed=0)
 
 
-@pytest.mark.parametrize("target", [(0, 1, 2), (0, 1, 2, 2), (0, 1, 2, 4), ("yellow", "red", "green", "blue"), 3, (0.0, 1, 2, 3)])
+@pytest.mark.parametrize("target", [(0, 1, 2), (0, 1, 2, 2), (0, 1, 2, 4), ("yellow", "red", "green", "blue"), 3,
+                                    (0.0, 1, 2, 3)])
 def test_target_must_be_a_permutation(target):
     with pytest.raises(ValueError, match="target"):
         rili.make("tower", target=target)

@@ -845,7 +845,8 @@ class Agent:
         if state.get("env") != self.env_name:
             raise ValueError(f"checkpoint is for {state.get('env')!r}, this agent for {self.env_name!r}")
         if state.get("algorithm") != self.algorithm:
-            raise ValueError(f"checkpoint is from another algorithm ({state.get('algorithm')}), this agent is {self.algorithm}")
+            raise ValueError(f"checkpoint is from another algorithm ({state.get('algorithm')}), "
+                             f"this agent is {self.algorithm}")
         for name, module in self.modules().items():
             if name not in state["modules"]:
                 raise ValueError(f"checkpoint has no {name!r}: it does not fit this agent")

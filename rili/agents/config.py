@@ -116,8 +116,8 @@ class AgentConfig:
         replay_priority: prioritised replay (Schaul et al., 2016): each update draws interactions in proportion to
             their last mean absolute TD error to this power (new ones at the highest priority so far), so that the
             few the critic predicts worst (the 3 interactions in 600 where a Tower builder's tower was built right,
-            say) are replayed more often; the critic's loss is weighted to undo the skew (``replay_priority_correction``),
-            the decoder's and the actor's are not. 0: uniformly.
+            say) are replayed more often; the critic's loss is weighted to undo the skew
+            (``replay_priority_correction``), the decoder's and the actor's are not. 0: uniformly.
         replay_priority_correction: the importance weights' power (0: no correction, 1: the whole skew undone).
         latent_type_spread: the type heads start as constant predictions spread evenly over the rewards in the
             buffer when updates begin (their output biases), so that each window first goes to the head nearest its
@@ -135,9 +135,10 @@ class AgentConfig:
             locks in (Circle's Dynamics 2 stays wherever the robot first ends outside), those first interactions
             decide the rest. 0: the paper's.
         fresh_partner: where ``fresh_history`` starts a new stream, the partner is drawn afresh too (its kind and its
-            strategy, as ``env.reset(seed=...)`` draws them, the seed from the agent's stream): the new stream begins as an
-            evaluation, a new person or experiment 2's new partner does, from no history with a partner found anywhere,
-            rather than from a partner the policy already holds where it wants it. False: the partner carries on.
+            strategy, as ``env.reset(seed=...)`` draws them, the seed from the agent's stream): the new stream begins as
+            an evaluation, a new person or experiment 2's new partner does, from no history with a partner found
+            anywhere, rather than from a partner the policy already holds where it wants it. False: the partner
+            carries on.
         random_when_failing: ``random_interactions`` applies only to an interaction that follows one whose reward fell
             below the mean of the last 100 training interactions' (a partner the policy does not serve yet): a partner
             met rarely in training (a Tower builder met in 2 % of the stream) then gets its random tries at that rate,
@@ -269,7 +270,8 @@ class AgentConfig:
              f"min_updates_per_interaction must be >= 0, got {self.min_updates_per_interaction}"),
             (self.updates_per_step >= 0, f"updates_per_step must be >= 0, got {self.updates_per_step}"),
             (self.buffer_size >= 2, f"buffer_size must be at least 2 interactions, got {self.buffer_size}"),
-            (self.device == "cpu" or self.device.startswith("cuda"), f"device must be 'cpu' or 'cuda[:N]', got {self.device!r}"),
+            (self.device == "cpu" or self.device.startswith("cuda"),
+             f"device must be 'cpu' or 'cuda[:N]', got {self.device!r}"),
             (self.threads is None or self.threads >= 1, f"threads must be >= 1, got {self.threads}"),
         ]
         for ok, message in checks:

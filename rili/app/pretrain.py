@@ -110,7 +110,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             train(algorithm, run_dir, args.interactions, args.seed, progress=not args.no_progress, recipe=args.recipe)
         info = ship(run_dir, Path(args.out) / algorithm, args.keep)
         costs = ", ".join(f"{k} {v:.0f}" for k, v in info["evaluation"]["mean_cost"].items())
-        print(f"{algorithm}: {Path(args.out) / algorithm / 'checkpoint.pt'} ({info['bytes'] / 1e6:.1f} MB); cost {costs}")
+        print(f"{algorithm}: {Path(args.out) / algorithm / 'checkpoint.pt'} ({info['bytes'] / 1e6:.1f} MB); "
+              f"cost {costs}")
     return 0
 
 

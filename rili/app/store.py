@@ -195,7 +195,8 @@ class Store:
                 db.execute(
                     "INSERT INTO sessions (token, participant, condition, mode, dynamics, planned, seed, model, "
                     "model_sha256, target, created_at, current, shown_distances, shown_choice, shown_explored, "
-                    "shown_at, learner_state, updated_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, 1, ?, ?, ?, ?, ?, ?)",
+                    "shown_at, learner_state, updated_at) "
+                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, 1, ?, ?, ?, ?, ?, ?)",
                     (token, participant, condition, mode, dynamics, planned, seed, model, model_sha256,
                      json.dumps(list(target)), t, json.dumps([float(d) for d in distances]), choice,
                      None if explored is None else int(explored), t, sqlite3.Binary(learner_state), t))

@@ -16,8 +16,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="trained Tower models: a folder with rili/ and sili/ run folders, or one run folder "
                              "(default: the models shipped in rili/models/tower)")
     parser.add_argument("--agent", default="transfer",
-                        help=f"the default condition, one of {', '.join(CONDITIONS)} (default transfer = RILI-Transfer)")
-    parser.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
+                        help=f"the default condition, one of {', '.join(CONDITIONS)} "
+                             "(default transfer = RILI-Transfer)")
+    parser.add_argument("--host", default="127.0.0.1",
+                        help="address to listen on (default 127.0.0.1: this machine only)")
     parser.add_argument("--port", type=int, default=8000)
     parser.add_argument("--db", default="rili-app.sqlite", help="the SQLite database (default ./rili-app.sqlite)")
     parser.add_argument("--out", help="export: the CSV to write (default results.csv)")

@@ -9,8 +9,10 @@ HELP = "mean cost per partner of a trained agent"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("run", help="run directory (or checkpoint file), or pretrained:NAME (a model shipped in the package)")
-    p.add_argument("--partner", nargs="+", metavar="NAME", help="partners to evaluate against (default: the training pool)")
+    p.add_argument("run",
+                   help="run directory (or checkpoint file), or pretrained:NAME (a model shipped in the package)")
+    p.add_argument("--partner", nargs="+", metavar="NAME",
+                   help="partners to evaluate against (default: the training pool)")
     p.add_argument("--interactions", type=int, default=100, help="evaluation interactions per partner")
     p.add_argument("--seed", type=int, default=12345)
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")

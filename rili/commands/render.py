@@ -13,7 +13,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("env", help=f"one of {', '.join(ENVIRONMENTS)}")
     p.add_argument("--partner", help="the partner (default: drawn from the env's pool)")
-    p.add_argument("--model", metavar="DIR", help="act with a trained agent (a run directory, or pretrained:NAME) instead of random actions")
+    p.add_argument("--model", metavar="DIR",
+                   help="act with a trained agent (a run directory, or pretrained:NAME) instead of random actions")
     p.add_argument("--interactions", type=int, default=3)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="the GIF to write")

@@ -23,7 +23,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seeds", type=int, nargs="+", metavar="SEED",
                    help="train one agent per seed as a population, in one batched update: "
                         "OUT/seed-K is the ordinary run directory of seed K")
-    p.add_argument("--partners", nargs="+", metavar="NAME", help="the partner pool (default: the env's training partners)")
+    p.add_argument("--partners", nargs="+", metavar="NAME",
+                   help="the partner pool (default: the env's training partners)")
     p.add_argument("--switch-prob", type=float, help="probability of a partner switch after each interaction (0.01)")
     p.add_argument("--device", help="cpu or cuda (default cpu; the same as --set device=...)")
     p.add_argument("--recipe", help="training recipe: default (learns faster) or paper (the paper's exactly); "
@@ -102,7 +103,8 @@ def run(args: argparse.Namespace) -> int:
         if (out / "checkpoint.pt").exists():
             raise CLIError(f"{out} already holds a run: continue it with --resume {out}, or choose another --out")
     agent = runs.train(spec, out, progress=not args.no_progress, report=print)
-    print(f"done: {agent.interactions_done} interactions; checkpoint {out / 'checkpoint.pt'}; log {out / 'progress.csv'}")
+    print(f"done: {agent.interactions_done} interactions; checkpoint {out / 'checkpoint.pt'}; "
+          f"log {out / 'progress.csv'}")
     return 0
 
 

@@ -27,7 +27,8 @@ def env_id(name: str) -> str:
         return name
     key = name.lower()
     if key not in ENVIRONMENTS:
-        raise ValueError(f"unknown environment {name!r}; accepted: {', '.join(ENVIRONMENTS)} (or their ids {', '.join(sorted(ids))})")
+        raise ValueError(f"unknown environment {name!r}; accepted: {', '.join(ENVIRONMENTS)} "
+                         f"(or their ids {', '.join(sorted(ids))})")
     return ENVIRONMENTS[key][0]
 
 

@@ -14,7 +14,8 @@ from rili.envs.core import PartnerEnv
 Policy = Callable[[np.ndarray, dict], np.ndarray]
 
 
-def record_frames(env: PartnerEnv, interactions: int = 3, policy: Policy | None = None, seed: int | None = 0) -> list[np.ndarray]:
+def record_frames(env: PartnerEnv, interactions: int = 3, policy: Policy | None = None,
+                  seed: int | None = 0) -> list[np.ndarray]:
     """Run ``interactions`` interactions in ``env`` (``render_mode="rgb_array"``) and return every frame.
 
     ``policy(obs, info) -> action``; random actions when ``None``.

@@ -95,7 +95,8 @@ def dynamics3(goal: int, interaction: Interaction, rng: np.random.Generator) -> 
 
 
 def new_partner(goal: int, interaction: Interaction, rng: np.random.Generator, *, height: float) -> int:
-    """Keeps the same goal if the robot ends the interaction with its end effector below ``height``, else the next goal."""
+    """Keeps the same goal if the robot ends the interaction with its end effector below ``height``, else the next
+    goal."""
     return goal if interaction.states[-1][2] < height else next_goal(goal)
 
 
@@ -198,7 +199,8 @@ class RobotEnv(PartnerEnv):
         merged = {**DEFAULT_BONUS_GOALS, **user_bonus}
         builtin_name = {id(rule): name for name, rule in self._builtin.items()}
         self._bonus_goals = {
-            name: merged.get(name, merged.get(builtin_name.get(id(rule)), RIGHT)) for name, rule in self.partners.items()
+            name: merged.get(name, merged.get(builtin_name.get(id(rule)), RIGHT))
+            for name, rule in self.partners.items()
         }
 
         self._client: int | None = pybullet.connect(pybullet.DIRECT)
@@ -343,7 +345,8 @@ class RobotEnv(PartnerEnv):
             return pybullet.createMultiBody(0, -1, vis, basePosition=position, physicsClientId=client)
 
         visual(pybullet.GEOM_BOX, (0.35, 0.0, -0.01), halfExtents=(0.45, 0.6, 0.01), rgbaColor=(0.8, 0.7, 0.55, 1))
-        goals = [visual(pybullet.GEOM_SPHERE, tuple(g), radius=0.045, rgbaColor=(0.72, 0.72, 0.72, 1)) for g in self.goals]
+        goals = [visual(pybullet.GEOM_SPHERE, tuple(g), radius=0.045, rgbaColor=(0.72, 0.72, 0.72, 1))
+                 for g in self.goals]
         ee = visual(pybullet.GEOM_SPHERE, HOME, radius=0.02, rgbaColor=(0.2, 0.65, 0.3, 1))
         # From behind the robot's right shoulder, so the robot's left is the image's left.
         view = pybullet.computeViewMatrixFromYawPitchRoll((0.4, 0.0, 0.25), 1.6, -60, -35, 0, 2, physicsClientId=client)

@@ -70,7 +70,8 @@ def _as_block(value: Any, name: str) -> int:
 
 
 def check_permutation(values: Sequence[Any], name: str) -> tuple[int, ...]:
-    """``values`` as a tuple of 4 ints forming a permutation of 0..3 (names allowed); else ValueError naming ``name``."""
+    """``values`` as a tuple of 4 ints forming a permutation of 0..3 (names allowed); else ValueError naming
+    ``name``."""
     try:
         items = list(values)
     except TypeError:

@@ -193,7 +193,7 @@ def mixed_anova(data: pd.DataFrame, dv: str, subject: str, within: str, between:
         f_test(f"{between}:{within}", ss_inter, (g - 1) * (c - 1), ss_err_within, df_err_w),
     ]
     return AnovaResult(f"mixed ({n} subjects in {g} levels of {between}, x {c} levels of {within})",
-                       effects, n, [str(l) for l in wide.columns])
+                       effects, n, [str(column) for column in wide.columns])
 
 
 def holm(pvalues: Sequence[float]) -> list[float]:
