@@ -8,6 +8,10 @@ prints one JSON line per method: the reward per interaction over the first and l
 over the runs, and the standard deviation of the runs' means), and where the runs' mean curve comes within 10 % of
 its last fifth, first and for good (``within_tolerance``, as the experiment's stats.md gives it). ``--save`` writes
 the rewards (runs x interactions) per method as .npy.
+
+``--methods frozen`` adds a reference that is not a method of experiment 2: the trained agent as it is, playing the
+new partner with its mean action and learning nothing (its own encoder, policy and, where it has them, reward feedback
+and refined latent). What each method scores above it is what its adaptation buys.
 """
 
 from __future__ import annotations
@@ -19,15 +23,27 @@ import time
 import numpy as np
 
 from rili.agents import Agent
-from rili.agents.adapt import METHODS, adapt
+from rili.agents.adapt import METHODS, adapt, partner_env_kwargs
 from rili.experiments.budgets import get_budget
 from rili.experiments.new_partner import PARTNER, within_tolerance
+
+
+REFERENCE = "frozen"  # the trained agent unadapted: not one of experiment 2's methods
+
+
+def frozen_rewards(agent: Agent, interactions: int, seed: int) -> np.ndarray:
+    """The trained agent's rewards with the new partner, unadapted: its mean action from a fresh history, the
+    partner's stream seeded with ``seed`` as :func:`~rili.agents.adapt.adapt`'s is."""
+    env = agent.make_env(**partner_env_kwargs(agent, PARTNER))
+    played = agent.rollout(env, interactions, seed=seed, policy="mean")
+    env.close()
+    return -np.asarray(played["costs"], dtype=float)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("agent", help="checkpoint, run directory or pretrained:NAME")
-    parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
+    parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=[*METHODS, REFERENCE])
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--interactions", type=int, default=500)
     parser.add_argument("--budget", default="paper", help="whose RILI-Transfer options (bank size, exploration)")
@@ -38,6 +54,9 @@ def main() -> None:
     for method in args.methods:
         started, curves = time.perf_counter(), []
         for run in range(args.runs):
+            if method == REFERENCE:
+                curves.append(frozen_rewards(agent, args.interactions, run))
+                continue
             result = adapt(agent, PARTNER, method, interactions=args.interactions, seed=run,
                            progress=False, **(options if method == "transfer" else {}))
             curves.append(result.rewards)

@@ -340,3 +340,25 @@ def test_the_new_partner_benchmark_summarises_each_methods_runs(tiny_run, tmp_pa
     # Run r is seeded with r, as the experiment's: the same as adapt() called directly.
     direct = adapt(Agent.load(tiny_run), "new", "scratch", interactions=5, seed=1, progress=False).rewards
     np.testing.assert_allclose(np.load(tmp_path / "scratch.npy")[1], direct)
+
+
+def test_the_new_partner_benchmarks_frozen_reference_is_the_unadapted_agents_evaluation(tiny_run, tmp_path):
+    """``--methods frozen``: the trained agent playing the new partner as it is, mean action, learning nothing; the
+    same stream as adapt()'s run r, so its first interaction is RILI-Resume's start without the policy's noise."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "new_partner_runs.py"
+    done = subprocess.run([sys.executable, str(script), str(tiny_run), "--methods", "frozen", "--runs", "2",
+                           "--interactions", "4", "--save", str(tmp_path / "{method}.npy")],
+                          check=True, capture_output=True, text=True, timeout=600)
+    row = json.loads(done.stdout.strip())
+    rewards = np.load(tmp_path / "frozen.npy")
+    assert row["method"] == "frozen" and rewards.shape == (2, 4)
+    agent = Agent.load(tiny_run)
+    env = agent.make_env(partner="new", switch_prob=0.0)
+    expected = -np.asarray(agent.rollout(env, 4, seed=1, policy="mean")["costs"])
+    np.testing.assert_allclose(rewards[1], expected)
+    assert not np.allclose(rewards[0], rewards[1])  # run r is seeded with r
