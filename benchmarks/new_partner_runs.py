@@ -3,11 +3,12 @@
     python benchmarks/new_partner_runs.py pretrained:circle --methods scratch --runs 5 --interactions 500
 
 adapts the agent (a checkpoint, a run directory or ``pretrained:NAME``) to the ``new`` partner ``--runs`` times per
-method (run r seeded with r, as ``rili experiment new-partner`` does; RILI-Transfer with ``--budget``'s options) and
-prints one JSON line per method: the reward per interaction over the first and last fifth and the whole run (means
-over the runs, and the standard deviation of the runs' means), and where the runs' mean curve comes within 10 % of
-its last fifth, first and for good (``within_tolerance``, as the experiment's stats.md gives it). ``--save`` writes
-the rewards (runs x interactions) per method as .npy.
+method (run r seeded with r, as ``rili experiment new-partner`` does; RILI-Transfer with ``--budget``'s options and the
+``--set`` ones on top, e.g. ``--set explore_interactions=10``) and prints one JSON line per method: the reward per
+interaction over the first and last fifth and the whole run (means over the runs, and the standard deviation of the
+runs' means), and where the runs' mean curve comes within 10 % of its last fifth, first and for good
+(``within_tolerance``, as the experiment's stats.md gives it). ``--save`` writes the rewards (runs x interactions) per
+method as .npy.
 
 ``--methods frozen`` adds a reference that is not a method of experiment 2: the trained agent as it is, playing the
 new partner with its mean action and learning nothing (its own encoder, policy and, where it has them, reward feedback
@@ -24,6 +25,8 @@ import numpy as np
 
 from rili.agents import Agent
 from rili.agents.adapt import METHODS, adapt, partner_env_kwargs
+from rili.agents.transfer import TransferConfig
+from rili.commands.train import overrides
 from rili.experiments.budgets import get_budget
 from rili.experiments.new_partner import PARTNER, within_tolerance
 
@@ -47,9 +50,15 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--interactions", type=int, default=500)
     parser.add_argument("--budget", default="paper", help="whose RILI-Transfer options (bank size, exploration)")
+    parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                        help="RILI-Transfer options on top of the budget's (fields of TransferConfig)")
     parser.add_argument("--save", help="write each method's rewards here ({method} in the path)")
     args = parser.parse_args()
-    options = get_budget(args.budget).transfer
+    try:  # an unknown option or an impossible value fails here, before any run
+        options = {**get_budget(args.budget).transfer, **overrides(args.set)}
+        TransferConfig.make(**options)
+    except ValueError as error:
+        parser.error(str(error))
     agent = Agent.load(args.agent)  # adapt() leaves it unmodified: every run starts from the same agent
     for method in args.methods:
         started, curves = time.perf_counter(), []
@@ -67,6 +76,7 @@ def main() -> None:
         means = rewards.mean(1)
         first, settled = within_tolerance(rewards.mean(0), fifth)
         print(json.dumps({"agent": args.agent, "method": method, "runs": args.runs, "interactions": args.interactions,
+                          "options": options if method == "transfer" else {},
                           "first_fifth": round(float(rewards[:, :fifth].mean()), 1),
                           "last_fifth": round(float(rewards[:, -fifth:].mean()), 1),
                           "all": round(float(means.mean()), 1), "sd_of_run_means": round(float(means.std(ddof=1)), 1)

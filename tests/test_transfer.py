@@ -362,3 +362,26 @@ def test_the_new_partner_benchmarks_frozen_reference_is_the_unadapted_agents_eva
     expected = -np.asarray(agent.rollout(env, 4, seed=1, policy="mean")["costs"])
     np.testing.assert_allclose(rewards[1], expected)
     assert not np.allclose(rewards[0], rewards[1])  # run r is seeded with r
+
+
+def test_the_new_partner_benchmark_takes_transfer_options_and_names_a_wrong_one(tiny_run, tmp_path):
+    """``--set`` puts RILI-Transfer options on top of the budget's; an unknown one fails before any run, naming the
+    accepted options."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "new_partner_runs.py"
+    command = [sys.executable, str(script), str(tiny_run), "--methods", "transfer", "--runs", "1", "--interactions",
+               "3", "--budget", "smoke"]
+    done = subprocess.run([*command, "--set", "explore_interactions=0", "bank_size=3"], check=True,
+                          capture_output=True, text=True, timeout=600)
+    row = json.loads(done.stdout.strip())
+    assert row["options"] == {"bank_size": 3, "explore_interactions": 0}
+    expected = adapt(Agent.load(tiny_run), "new", "transfer", interactions=3, seed=0, progress=False, bank_size=3,
+                     explore_interactions=0).rewards
+    assert row["all"] == pytest.approx(expected.mean(), abs=0.06)
+    wrong = subprocess.run([*command, "--set", "explore=3"], capture_output=True, text=True, timeout=600)
+    assert wrong.returncode != 0
+    assert "unknown RILI-Transfer option(s) explore" in wrong.stderr and "explore_interactions" in wrong.stderr
