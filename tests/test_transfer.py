@@ -2,6 +2,10 @@
 
 import copy
 import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -319,17 +323,19 @@ def test_transfer_adapts_to_the_new_partner_faster_than_scratch(circle_rili_dyna
     assert means["transfer"] > means["scratch"], means
 
 
+NEW_PARTNER_RUNS = Path(__file__).resolve().parents[1] / "benchmarks" / "new_partner_runs.py"
+
+
+def new_partner_runs(*args: str, check: bool = True) -> subprocess.CompletedProcess:
+    """benchmarks/new_partner_runs.py with ``args``, in a process of its own."""
+    return subprocess.run([sys.executable, str(NEW_PARTNER_RUNS), *args], check=check, capture_output=True, text=True,
+                          timeout=600)
+
+
 def test_the_new_partner_benchmark_summarises_each_methods_runs(tiny_run, tmp_path):
     """benchmarks/new_partner_runs.py: one JSON line per method, its figures those of the rewards it saves."""
-    import json
-    import subprocess
-    import sys
-    from pathlib import Path
-
-    script = Path(__file__).resolve().parents[1] / "benchmarks" / "new_partner_runs.py"
-    done = subprocess.run([sys.executable, str(script), str(tiny_run), "--runs", "2", "--interactions", "5",
-                           "--budget", "smoke", "--save", str(tmp_path / "{method}.npy")],
-                          check=True, capture_output=True, text=True, timeout=600)
+    done = new_partner_runs(str(tiny_run), "--runs", "2", "--interactions", "5", "--budget", "smoke", "--save",
+                            str(tmp_path / "{method}.npy"))
     rows = [json.loads(line) for line in done.stdout.strip().splitlines()]
     assert [row["method"] for row in rows] == list(METHODS)
     for row in rows:
@@ -345,15 +351,8 @@ def test_the_new_partner_benchmark_summarises_each_methods_runs(tiny_run, tmp_pa
 def test_the_new_partner_benchmarks_frozen_reference_is_the_unadapted_agents_evaluation(tiny_run, tmp_path):
     """``--methods frozen``: the trained agent playing the new partner as it is, mean action, learning nothing; the
     same stream as adapt()'s run r, so its first interaction is RILI-Resume's start without the policy's noise."""
-    import json
-    import subprocess
-    import sys
-    from pathlib import Path
-
-    script = Path(__file__).resolve().parents[1] / "benchmarks" / "new_partner_runs.py"
-    done = subprocess.run([sys.executable, str(script), str(tiny_run), "--methods", "frozen", "--runs", "2",
-                           "--interactions", "4", "--save", str(tmp_path / "{method}.npy")],
-                          check=True, capture_output=True, text=True, timeout=600)
+    done = new_partner_runs(str(tiny_run), "--methods", "frozen", "--runs", "2", "--interactions", "4", "--save",
+                            str(tmp_path / "{method}.npy"))
     row = json.loads(done.stdout.strip())
     rewards = np.load(tmp_path / "frozen.npy")
     assert row["method"] == "frozen" and rewards.shape == (2, 4)
@@ -367,21 +366,13 @@ def test_the_new_partner_benchmarks_frozen_reference_is_the_unadapted_agents_eva
 def test_the_new_partner_benchmark_takes_transfer_options_and_names_a_wrong_one(tiny_run, tmp_path):
     """``--set`` puts RILI-Transfer options on top of the budget's; an unknown one fails before any run, naming the
     accepted options."""
-    import json
-    import subprocess
-    import sys
-    from pathlib import Path
-
-    script = Path(__file__).resolve().parents[1] / "benchmarks" / "new_partner_runs.py"
-    command = [sys.executable, str(script), str(tiny_run), "--methods", "transfer", "--runs", "1", "--interactions",
-               "3", "--budget", "smoke"]
-    done = subprocess.run([*command, "--set", "explore_interactions=0", "bank_size=3"], check=True,
-                          capture_output=True, text=True, timeout=600)
+    command = [str(tiny_run), "--methods", "transfer", "--runs", "1", "--interactions", "3", "--budget", "smoke"]
+    done = new_partner_runs(*command, "--set", "explore_interactions=0", "bank_size=3")
     row = json.loads(done.stdout.strip())
     assert row["options"] == {"bank_size": 3, "explore_interactions": 0}
     expected = adapt(Agent.load(tiny_run), "new", "transfer", interactions=3, seed=0, progress=False, bank_size=3,
                      explore_interactions=0).rewards
     assert row["all"] == pytest.approx(expected.mean(), abs=0.06)
-    wrong = subprocess.run([*command, "--set", "explore=3"], capture_output=True, text=True, timeout=600)
+    wrong = new_partner_runs(*command, "--set", "explore=3", check=False)
     assert wrong.returncode != 0
     assert "unknown RILI-Transfer option(s) explore" in wrong.stderr and "explore_interactions" in wrong.stderr
