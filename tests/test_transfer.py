@@ -13,7 +13,7 @@ import torch
 
 from rili.agents import Agent
 from rili.agents.adapt import METHODS, adapt, partner_env_kwargs
-from rili.agents.bank import build_bank
+from rili.agents.bank import REPERTOIRE_STREAM, build_bank, repertoire
 from rili.agents.transfer import Transfer
 from rili.cli import main
 
@@ -65,6 +65,35 @@ def test_bank_is_diverse(tiny_agent):
     random_spread = np.mean([float(torch.pdist(points[rng.choice(len(buf), 8, replace=False)]).mean())
                              for _ in range(20)])
     assert spread > random_spread
+
+
+def test_the_repertoire_is_the_trained_policys_own_play_with_each_original_partner(tiny_agent):
+    before = {name: weights(getattr(tiny_agent, name)) for name in ("actor", "encoder", "decoder")}
+    played = repertoire(tiny_agent, 30, seed=2)  # rounded up to two streams per partner
+    assert len(played) == 3 * 2 * REPERTOIRE_STREAM
+    assert played.partner_names == ["dynamics1", "dynamics2", "dynamics3"]
+    assert played.position[:2 * REPERTOIRE_STREAM].tolist() == list(range(REPERTOIRE_STREAM)) * 2
+    # Stream 1 of dynamics2 is the agent's mean-action rollout with that partner alone, seeded 2 * 1000 + 1.
+    expected = tiny_agent.rollout(tiny_agent.make_env(partner="dynamics2", switch_prob=0.0), REPERTOIRE_STREAM,
+                                  seed=2001, policy="mean")["actions"]
+    start = 3 * REPERTOIRE_STREAM
+    np.testing.assert_allclose(played.actions[start:start + REPERTOIRE_STREAM].numpy(), np.stack(expected), atol=1e-6)
+    for name in before:  # nothing is learned
+        assert same(weights(getattr(tiny_agent, name)), before[name])
+    with pytest.raises(ValueError, match="at least 1"):
+        repertoire(tiny_agent, 0)
+
+
+def test_transfer_picks_its_bank_from_the_repertoire_when_asked(tiny_agent):
+    from rili.agents.transfer import TransferConfig
+
+    env = tiny_agent.make_env(**partner_env_kwargs(tiny_agent, "new"))
+    transfer = Transfer(copy.deepcopy(tiny_agent), env, bank_size=6, repertoire=20, seed=4)
+    played = repertoire(tiny_agent, 20, seed=4)
+    assert torch.equal(transfer.bank.actions, build_bank(played, 6, seed=4).actions)
+    assert not torch.equal(transfer.bank.actions, build_bank(tiny_agent.buffer, 6, seed=4).actions)
+    with pytest.raises(ValueError, match="repertoire must be >= 0"):
+        TransferConfig(repertoire=-1)
 
 
 def test_transfer_freezes_the_policy_and_adapts_the_latent_model(tiny_agent):
@@ -282,7 +311,7 @@ def tiny_run(tmp_path_factory):
 def test_cli_adapt(tiny_run, tmp_path, method, capsys):
     out = tmp_path / method
     argv = ["adapt", str(tiny_run), "--partner", "new", "--method", method, "--interactions", "6", "--seed", "1",
-            "--out", str(out), "--no-progress", "--bank-size", "5"]
+            "--out", str(out), "--no-progress", "--bank-size", "5"] + (["--repertoire", "20"] * (method == "transfer"))
     assert main(argv) == 0
     assert "mean reward" in capsys.readouterr().out
     with open(out / "rewards.csv", newline="") as f:
@@ -294,6 +323,7 @@ def test_cli_adapt(tiny_run, tmp_path, method, capsys):
     if method == "transfer":
         assert (out / "transfer.pt").exists()
         assert set(rows[0]) == {"interaction", "reward", "choice", "explored"}
+        assert torch.load(out / "transfer.pt", weights_only=False)["config"]["repertoire"] == 20
     else:
         assert agent.interactions_done == 6
 

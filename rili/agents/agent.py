@@ -765,10 +765,11 @@ class Agent:
                 policy: str = "mean", render: bool = False) -> dict[str, list]:
         """Play ``interactions`` interactions in ``env`` from a fresh history, learning nothing.
 
-        Returns ``{"costs", "partners", "latents", "strategies", "actions"}`` per interaction (z, the true
-        strategy it should know, the (H, act) actions played), and ``"frames"`` if ``render``."""
+        Returns ``{"costs", "partners", "latents", "strategies", "actions", "records"}`` per interaction (z, the
+        true strategy it should know, the (H, act) actions played, the whole
+        :class:`~rili.envs.core.InteractionRecord`), and ``"frames"`` if ``render``."""
         history: deque[torch.Tensor] = deque(maxlen=self.config.history)
-        costs, partners, latents, strategies, actions = [], [], [], [], []
+        costs, partners, latents, strategies, actions, records = [], [], [], [], [], []
         frames: list | None = [] if render else None
         obs, info = env.reset(seed=seed)
         for i in range(interactions):
@@ -787,8 +788,9 @@ class Agent:
             latents.append(z.cpu().numpy())
             strategies.append(np.asarray(record.strategy, dtype=np.float64))
             actions.append(record.actions)
+            records.append(record)
         result = {"costs": costs, "partners": partners, "latents": latents, "strategies": strategies,
-                  "actions": actions}
+                  "actions": actions, "records": records}
         if frames is not None:
             result["frames"] = frames
         return result

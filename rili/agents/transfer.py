@@ -8,6 +8,9 @@ Once executed, a trajectory's states in the bank are the ones the new partner pr
 (``refresh_bank``; the paper keeps those of the original partners, which on Driving show where
 an original partner merged, so the decoder went on predicting a pass for a trajectory that
 crashed every time).
+The bank's trajectories come from the training buffer (the paper's) or, with ``repertoire``, from
+the trained policy's own interactions with its original partners (:func:`rili.agents.bank.repertoire`;
+see :class:`TransferConfig`).
 After each interaction the encoder and decoder take Equation 1 steps on the new partner's
 interactions (optionally with some of the original partners' replayed, ``replay``, see below).
 :func:`rili.agents.adapt.adapt` runs it beside RILI-Scratch and RILI-Resume.
@@ -41,7 +44,7 @@ import numpy as np
 import torch
 
 from rili.agents.agent import Agent
-from rili.agents.bank import TrajectoryBank, build_bank
+from rili.agents.bank import TrajectoryBank, build_bank, repertoire
 from rili.agents.buffer import InteractionBuffer, Windows
 from rili.envs.core import InteractionRecord, PartnerEnv
 
@@ -70,6 +73,11 @@ class TransferConfig:
             decoder how an *original* partner responded, and it scores the trajectory by that outcome
             however often it fails with the new one. Where the state is the ego agent's alone (Circle,
             Robot, Tower) it changes nothing: the same actions give the same states.
+        repertoire: 0 (the paper's procedure): k-means picks the bank from the training buffer. Above 0: from the
+            trained policy's own interactions with each original partner, this many per partner
+            (:func:`~rili.agents.bank.repertoire`). The training buffer is mostly what the policy did while it
+            was still learning; the finished policy's trajectories are the ones that reach a partner precisely
+            and end where they influence it.
     """
 
     bank_size: int = 40
@@ -79,6 +87,7 @@ class TransferConfig:
     replay: float = 0.0
     buffer_size: int | None = None
     refresh_bank: bool = True
+    repertoire: int = 0
 
     def __post_init__(self) -> None:
         if self.bank_size < 1:
@@ -93,6 +102,8 @@ class TransferConfig:
             raise ValueError(f"replay must lie in [0, 1), got {self.replay}")
         if self.buffer_size is not None and self.buffer_size < 2:
             raise ValueError(f"buffer_size must be at least 2 interactions, got {self.buffer_size}")
+        if self.repertoire < 0:
+            raise ValueError(f"repertoire must be >= 0 interactions per partner, got {self.repertoire}")
 
     @classmethod
     def make(cls, config: "TransferConfig | None" = None, **options: Any) -> "TransferConfig":
@@ -144,7 +155,10 @@ class Transfer:
         self.latent_updates = (int(round(cfg.updates_per_step * agent.horizon)) if self.config.latent_updates is None
                                else self.config.latent_updates)
         self.rng = np.random.default_rng(self.seed)
-        self.bank = build_bank(agent.buffer, self.config.bank_size, seed=self.seed) if bank is None else bank
+        if bank is None:
+            source = repertoire(agent, self.config.repertoire, self.seed) if self.config.repertoire else agent.buffer
+            bank = build_bank(source, self.config.bank_size, seed=self.seed)
+        self.bank = bank
         # The new partner's interactions, a stream of their own (the encoder's history never mixes
         # partners); replayed windows are drawn from the agent's buffer of the original partners.
         size = cfg.buffer_size if self.config.buffer_size is None else self.config.buffer_size

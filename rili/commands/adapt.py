@@ -31,6 +31,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--latent-updates", type=int, default=defaults.latent_updates,
                         help="transfer: encoder/decoder steps after each interaction (default: the agent's "
                              "updates_per_step x H)")
+    parser.add_argument("--repertoire", type=int, default=defaults.repertoire,
+                        help="transfer: pick the bank from this many interactions per original partner played by the "
+                             "trained policy (default 0: from the training buffer, the paper's)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -50,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else run_dir / f"adapt-{args.partner}-{args.method}-s{args.seed}"
     options = ({"bank_size": args.bank_size, "epsilon": args.epsilon,
                 "explore_interactions": args.explore_interactions, "replay": args.replay,
-                "latent_updates": args.latent_updates}
+                "latent_updates": args.latent_updates, "repertoire": args.repertoire}
                if args.method == "transfer" else {})
     print(f"adapting {agent.algorithm} on {agent.env_name} to partner {args.partner} by {args.method}: "
           f"{args.interactions} interactions, into {out}")
