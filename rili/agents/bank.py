@@ -105,3 +105,10 @@ def build_bank(buffer: InteractionBuffer, size: int, seed: int = 0) -> Trajector
     return TrajectoryBank(index=chosen, obs=buffer.obs[idx].clone(), next_obs=buffer.next_obs[idx].clone(),
                           actions=buffer.actions[idx].clone(), rewards=buffer.rewards[idx].clone(),
                           inputs=torch.from_numpy(points[chosen]).float())
+
+
+def agent_bank(agent: Agent, size: int, seed: int = 0, repertoire_interactions: int = 0) -> TrajectoryBank:
+    """``agent``'s bank of ``size``: k-means over its training buffer (``repertoire_interactions`` 0, the paper's)
+    or over its :func:`repertoire` of that many interactions per partner, both seeded with ``seed``."""
+    source = repertoire(agent, repertoire_interactions, seed) if repertoire_interactions else agent.buffer
+    return build_bank(source, size, seed=seed)

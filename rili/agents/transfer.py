@@ -44,7 +44,7 @@ import numpy as np
 import torch
 
 from rili.agents.agent import Agent
-from rili.agents.bank import TrajectoryBank, build_bank, repertoire
+from rili.agents.bank import TrajectoryBank, agent_bank
 from rili.agents.buffer import InteractionBuffer, Windows
 from rili.envs.core import InteractionRecord, PartnerEnv
 
@@ -135,7 +135,7 @@ class Transfer:
         env: the new partner's environment (see :func:`rili.agents.adapt.partner_env_kwargs`).
         config: the options (:class:`TransferConfig`; default: its defaults).
         seed: seeds the environment stream, k-means, exploration and batch sampling.
-        bank: a bank built before (:func:`~rili.agents.bank.build_bank`), instead of building
+        bank: a bank built before (:func:`~rili.agents.bank.agent_bank`), instead of building
             one of ``bank_size``.
         **options: fields of :class:`TransferConfig` that replace ``config``'s.
 
@@ -155,10 +155,8 @@ class Transfer:
         self.latent_updates = (int(round(cfg.updates_per_step * agent.horizon)) if self.config.latent_updates is None
                                else self.config.latent_updates)
         self.rng = np.random.default_rng(self.seed)
-        if bank is None:
-            source = repertoire(agent, self.config.repertoire, self.seed) if self.config.repertoire else agent.buffer
-            bank = build_bank(source, self.config.bank_size, seed=self.seed)
-        self.bank = bank
+        self.bank = (agent_bank(agent, self.config.bank_size, self.seed, self.config.repertoire) if bank is None
+                     else bank)
         # The new partner's interactions, a stream of their own (the encoder's history never mixes
         # partners); replayed windows are drawn from the agent's buffer of the original partners.
         size = cfg.buffer_size if self.config.buffer_size is None else self.config.buffer_size

@@ -12,7 +12,7 @@ from pathlib import Path
 import torch
 
 from rili.agents.agent import Agent, read_checkpoint
-from rili.agents.bank import TrajectoryBank, build_bank
+from rili.agents.bank import TrajectoryBank, agent_bank
 from rili.agents.transfer import TransferConfig
 from rili.app import CONDITIONS
 from rili.app.learner import AgentLearner, Learner, TransferLearner
@@ -170,9 +170,10 @@ class Models:
 
 
 def make_bank(agent: Agent) -> TrajectoryBank:
-    """RILI-Transfer's bank for ``agent``: k-means over its buffer, seed 0 (a property of the model,
+    """RILI-Transfer's bank for ``agent`` with :class:`TransferConfig`'s defaults, seed 0 (a property of the model,
     the same for every session)."""
-    return build_bank(agent.buffer, TransferConfig().bank_size, seed=0)
+    config = TransferConfig()
+    return agent_bank(agent, config.bank_size, seed=0, repertoire_interactions=config.repertoire)
 
 
 def save_bank(bank: TrajectoryBank, path: Path) -> None:
