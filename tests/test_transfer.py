@@ -13,7 +13,7 @@ import torch
 
 from rili.agents import Agent
 from rili.agents.adapt import METHODS, adapt, partner_env_kwargs
-from rili.agents.bank import REPERTOIRE_STREAM, build_bank, repertoire
+from rili.agents.bank import REPERTOIRE_STREAM, agent_bank, build_bank, repertoire
 from rili.agents.transfer import Transfer
 from rili.cli import main
 
@@ -406,3 +406,27 @@ def test_the_new_partner_benchmark_takes_transfer_options_and_names_a_wrong_one(
     wrong = new_partner_runs(*command, "--set", "explore=3", check=False)
     assert wrong.returncode != 0
     assert "unknown RILI-Transfer option(s) explore" in wrong.stderr and "explore_interactions" in wrong.stderr
+
+
+def test_the_bank_bound_benchmark_plays_the_best_row_of_each_bank(tiny_run):
+    """benchmarks/bank_bound.py: for each bank source one JSON line; the myopic oracle earns at least what any single
+    row of the bank would have earned in the first interaction, and the sources give different banks."""
+    script = NEW_PARTNER_RUNS.with_name("bank_bound.py")
+    done = subprocess.run([sys.executable, str(script), str(tiny_run), "--repertoire", "0", "20", "--bank-size", "4",
+                           "--runs", "1", "--interactions", "1"], check=True, capture_output=True, text=True,
+                          timeout=600)
+    rows = [json.loads(line) for line in done.stdout.strip().splitlines()]
+    assert [row["repertoire"] for row in rows] == [0, 20]
+    agent = Agent.load(tiny_run)
+    for row in rows:
+        bank = agent_bank(agent, 4, 0, row["repertoire"])
+        env = agent.make_env(**partner_env_kwargs(agent, "new"))
+        firsts = []
+        for actions in bank.actions.double().numpy():
+            env.reset(seed=0)
+            firsts.append(sum(env.step(a)[1] for a in actions))
+        assert row["all"] == pytest.approx(max(firsts), abs=0.06)
+    assert rows[0]["all"] != rows[1]["all"]
+    wrong = subprocess.run([sys.executable, str(script), str(tiny_run), "--runs", "0"], capture_output=True, text=True,
+                           timeout=600)
+    assert wrong.returncode == 2 and "--runs" in wrong.stderr
