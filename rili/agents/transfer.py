@@ -77,7 +77,9 @@ class TransferConfig:
             trained policy's own interactions with each original partner, this many per partner
             (:func:`~rili.agents.bank.repertoire`). The training buffer is mostly what the policy did while it
             was still learning; the finished policy's trajectories are the ones that reach a partner precisely
-            and end where they influence it.
+            and end where they influence it. Measured at 200 (docs/results.md, experiment 2): better on Circle
+            and Robot, worse on Driving, where its bank sometimes holds no row that dodges the new partner early
+            enough, so it is not the default.
     """
 
     bank_size: int = 40
