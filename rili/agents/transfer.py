@@ -78,8 +78,8 @@ class TransferConfig:
             (:func:`~rili.agents.bank.repertoire`). The training buffer is mostly what the policy did while it
             was still learning; the finished policy's trajectories are the ones that reach a partner precisely
             and end where they influence it. Measured at 200 (docs/results.md, experiment 2): better on Circle
-            and Robot, worse on Driving, where its bank sometimes holds no row that dodges the new partner early
-            enough, so it is not the default.
+            and Robot, worse on Driving, where the greedy choice sometimes settles on a row that crashes while
+            better rows stay untried, so it is not the default.
     """
 
     bank_size: int = 40
