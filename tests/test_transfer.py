@@ -353,13 +353,17 @@ def test_transfer_adapts_to_the_new_partner_faster_than_scratch(circle_rili_dyna
     assert means["transfer"] > means["scratch"], means
 
 
-NEW_PARTNER_RUNS = Path(__file__).resolve().parents[1] / "benchmarks" / "new_partner_runs.py"
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+def benchmark(script: str, *args: str, check: bool = True) -> subprocess.CompletedProcess:
+    """benchmarks/``script`` with ``args``, in a process of its own."""
+    return subprocess.run([sys.executable, str(BENCHMARKS / script), *args], check=check, capture_output=True,
+                          text=True, timeout=600)
 
 
 def new_partner_runs(*args: str, check: bool = True) -> subprocess.CompletedProcess:
-    """benchmarks/new_partner_runs.py with ``args``, in a process of its own."""
-    return subprocess.run([sys.executable, str(NEW_PARTNER_RUNS), *args], check=check, capture_output=True, text=True,
-                          timeout=600)
+    return benchmark("new_partner_runs.py", *args, check=check)
 
 
 def test_the_new_partner_benchmark_summarises_each_methods_runs(tiny_run, tmp_path):
@@ -411,10 +415,8 @@ def test_the_new_partner_benchmark_takes_transfer_options_and_names_a_wrong_one(
 def test_the_bank_bound_benchmark_plays_the_best_row_of_each_bank(tiny_run):
     """benchmarks/bank_bound.py: for each bank source one JSON line; the myopic oracle earns at least what any single
     row of the bank would have earned in the first interaction, and the sources give different banks."""
-    script = NEW_PARTNER_RUNS.with_name("bank_bound.py")
-    done = subprocess.run([sys.executable, str(script), str(tiny_run), "--repertoire", "0", "20", "--bank-size", "4",
-                           "--runs", "1", "--interactions", "1"], check=True, capture_output=True, text=True,
-                          timeout=600)
+    done = benchmark("bank_bound.py", str(tiny_run), "--repertoire", "0", "20", "--bank-size", "4", "--runs", "1",
+                     "--interactions", "1")
     rows = [json.loads(line) for line in done.stdout.strip().splitlines()]
     assert [row["repertoire"] for row in rows] == [0, 20]
     agent = Agent.load(tiny_run)
@@ -427,6 +429,5 @@ def test_the_bank_bound_benchmark_plays_the_best_row_of_each_bank(tiny_run):
             firsts.append(sum(env.step(a)[1] for a in actions))
         assert row["all"] == pytest.approx(max(firsts), abs=0.06)
     assert rows[0]["all"] != rows[1]["all"]
-    wrong = subprocess.run([sys.executable, str(script), str(tiny_run), "--runs", "0"], capture_output=True, text=True,
-                           timeout=600)
+    wrong = benchmark("bank_bound.py", str(tiny_run), "--runs", "0", check=False)
     assert wrong.returncode == 2 and "--runs" in wrong.stderr

@@ -55,10 +55,8 @@ def repertoire(agent: Agent, interactions: int, seed: int = 0) -> InteractionBuf
         raise ValueError(f"repertoire interactions must be at least 1, got {interactions}")
     streams = -(-interactions // REPERTOIRE_STREAM)
     partners = list(agent.env.partners)
-    env = agent.make_env()
     played = InteractionBuffer(len(partners) * streams * REPERTOIRE_STREAM, agent.horizon, agent.obs_dim,
-                               agent.act_dim, env.strategy_dim, agent.config.reward_scale)
-    env.close()
+                               agent.act_dim, agent.env.strategy_dim, agent.config.reward_scale)
     for partner in partners:
         env = agent.make_env(partner=partner, switch_prob=0.0)
         for s in range(streams):
