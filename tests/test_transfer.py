@@ -131,6 +131,51 @@ def test_transfer_executes_the_banks_best_trajectory(tiny_agent):
         np.testing.assert_allclose(record["actions"], transfer.bank.actions[best].numpy(), atol=1e-6)
 
 
+@pytest.mark.parametrize("recipe", ["paper", "default"])
+def test_the_lookahead_reads_z_from_the_history_with_the_row_appended(tiny_agent, recipe):
+    """next_latents(z)[r] is the z the encoder gives once row r, with the rewards the decoder predicts for it,
+    has been played: the same history, shifted by one, as the buffer would hold it."""
+    from rili.envs.core import InteractionRecord
+
+    agent = tiny_agent if recipe == "paper" else Agent("circle", "rili", seed=0, **{**TINY, "recipe": "default"})
+    if recipe == "default":
+        agent.learn(30, progress=False)
+    transfer = Transfer(copy.deepcopy(agent), agent.make_env(partner="new"), bank_size=6, seed=2, lookahead=0.5)
+    for _ in range(5):  # more than k = history interactions, so the oldest drops out
+        transfer.interact()
+    z = transfer.latent({})
+    next_latents, predicted = transfer.next_latents(z), transfer.predicted_rewards(z)
+    bank = transfer.bank
+    for row in (0, 3, 5):
+        played = copy.deepcopy(transfer.buffer)
+        played.add(InteractionRecord(obs=bank.obs[row].numpy(), next_obs=bank.next_obs[row].numpy(),
+                                     actions=bank.actions[row].numpy(),
+                                     rewards=(predicted[row] / played.reward_scale).numpy(),
+                                     strategy=np.zeros(transfer.env.strategy_dim), partner="new", info={}))
+        expected = transfer.agent.decoder_latent(played.recent_history(transfer.agent.config.history))
+        torch.testing.assert_close(next_latents[row], expected, rtol=1e-5, atol=1e-5)
+
+
+def test_the_lookahead_adds_the_best_next_rows_predicted_reward(tiny_agent):
+    transfer = Transfer(copy.deepcopy(tiny_agent), tiny_agent.make_env(partner="new"), bank_size=5, seed=4,
+                        lookahead=0.7, epsilon=0.0)
+    for _ in range(3):
+        record = transfer.interact()
+        assert record["choice"] == int(torch.argmax(record["scores"]))
+    z = transfer.latent({})
+    now = transfer.predicted_rewards(z).sum(-1)
+    decoder, inputs = transfer.agent.decoder, transfer.bank.inputs
+    with torch.no_grad():
+        best_after = torch.stack([decoder(inputs, z_next.expand(len(inputs), -1)).sum(-1).max()
+                                  for z_next in transfer.next_latents(z)])
+    torch.testing.assert_close(transfer.scores(z), now + 0.7 * best_after)
+    plain = Transfer(transfer.agent, tiny_agent.make_env(partner="new"), bank=transfer.bank)
+    torch.testing.assert_close(plain.scores(z), now)  # lookahead 0, the paper's: the next interaction alone
+    for bad in (-0.1, float("nan")):
+        with pytest.raises(ValueError, match="lookahead"):
+            Transfer(tiny_agent, tiny_agent.make_env(partner="new"), bank=transfer.bank, lookahead=bad)
+
+
 @pytest.mark.parametrize("refresh", [True, False])
 def test_an_executed_bank_trajectory_keeps_the_states_the_new_partner_produced(refresh):
     """On Driving the state shows the partner car, so the same actions meet the new partner differently."""

@@ -73,6 +73,12 @@ class TransferConfig:
             decoder how an *original* partner responded, and it scores the trajectory by that outcome
             however often it fails with the new one. Where the state is the ego agent's alone (Circle,
             Robot, Tower) it changes nothing: the same actions give the same states.
+        lookahead: 0 (the paper's procedure): a row is scored by its predicted reward in the next interaction alone.
+            Above 0: plus this weight times the best row's predicted reward in the interaction after it, under the z
+            the encoder would read from the history with the row appended (its states, actions and predicted
+            rewards; :meth:`Transfer.next_latents`). The choice then sees what a row does to the partner: on Robot's
+            new partner, which keeps its goal only where the arm ends low, two rows that reach the same goal earn
+            the same now and differ in what comes next.
         repertoire: 0 (the paper's procedure): k-means picks the bank from the training buffer. Above 0: from the
             trained policy's own interactions with each original partner, this many per partner
             (:func:`~rili.agents.bank.repertoire`). The training buffer is mostly what the policy did while it
@@ -90,6 +96,7 @@ class TransferConfig:
     buffer_size: int | None = None
     refresh_bank: bool = True
     repertoire: int = 0
+    lookahead: float = 0.0
 
     def __post_init__(self) -> None:
         if self.bank_size < 1:
@@ -106,6 +113,8 @@ class TransferConfig:
             raise ValueError(f"buffer_size must be at least 2 interactions, got {self.buffer_size}")
         if self.repertoire < 0:
             raise ValueError(f"repertoire must be >= 0 interactions per partner, got {self.repertoire}")
+        if not self.lookahead >= 0.0:  # also rejects NaN
+            raise ValueError(f"lookahead must be a weight >= 0, got {self.lookahead}")
 
     @classmethod
     def make(cls, config: "TransferConfig | None" = None, **options: Any) -> "TransferConfig":
@@ -171,10 +180,32 @@ class Transfer:
         return decaying_epsilon(self.config.epsilon, self.config.explore_interactions, i)
 
     @torch.no_grad()
-    def scores(self, z: torch.Tensor) -> torch.Tensor:
-        """The decoder's predicted total reward of every bank trajectory under z: (d,)."""
+    def predicted_rewards(self, z: torch.Tensor) -> torch.Tensor:
+        """The decoder's predicted (scaled) reward of each step of every bank trajectory under z: (d, H)."""
         inputs = self.bank.inputs.to(self.agent.device)
-        return self.agent.decoder(inputs, z.to(inputs.device).expand(len(inputs), -1)).sum(-1)
+        return self.agent.decoder(inputs, z.to(inputs.device).expand(len(inputs), -1))
+
+    @torch.no_grad()
+    def next_latents(self, z: torch.Tensor) -> torch.Tensor:
+        """For every bank row, the z the encoder would read after it: from the new partner's last k - 1
+        interactions and the row (its states, actions and rewards predicted under z) as the newest: (d, latent)."""
+        a, bank, buffer = self.agent, self.bank, self.buffer
+        rewards = self.predicted_rewards(z).cpu() / buffer.reward_scale  # the decoder's are scaled, as features' are
+        rows = buffer.interaction_features(bank.next_obs, bank.actions, rewards).unsqueeze(1)  # (d, 1, F)
+        history = buffer.recent_history(a.config.history)[1:].expand(len(bank), -1, -1)
+        return a.encoder(torch.cat([history, rows], dim=1).to(a.device))
+
+    @torch.no_grad()
+    def scores(self, z: torch.Tensor) -> torch.Tensor:
+        """Every bank trajectory's score under z, (d,): its predicted total reward, plus with ``lookahead`` that
+        weight times the best row's predicted total under the z it leads to (:meth:`next_latents`)."""
+        now = self.predicted_rewards(z).sum(-1)
+        if not self.config.lookahead:
+            return now
+        inputs = self.bank.inputs.to(now.device)
+        d, z_next = len(inputs), self.next_latents(z)
+        after = self.agent.decoder(inputs.repeat(d, 1), z_next.repeat_interleave(d, dim=0)).sum(-1).view(d, d)
+        return now + self.config.lookahead * after.max(dim=1).values
 
     def latent(self, info: dict) -> torch.Tensor:
         """z for the next interaction, from the new partner's last k interactions."""

@@ -34,6 +34,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--repertoire", type=int, default=defaults.repertoire,
                         help="transfer: pick the bank from this many interactions per original partner played by the "
                              "trained policy (default 0: from the training buffer, the paper's)")
+    parser.add_argument("--lookahead", type=float, default=defaults.lookahead,
+                        help="transfer: weight of the best next row's predicted reward after each row (default "
+                             f"{defaults.lookahead:g}; 0: the next interaction's reward alone, the paper's)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -53,7 +56,8 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else run_dir / f"adapt-{args.partner}-{args.method}-s{args.seed}"
     options = ({"bank_size": args.bank_size, "epsilon": args.epsilon,
                 "explore_interactions": args.explore_interactions, "replay": args.replay,
-                "latent_updates": args.latent_updates, "repertoire": args.repertoire}
+                "latent_updates": args.latent_updates, "repertoire": args.repertoire,
+                "lookahead": args.lookahead}
                if args.method == "transfer" else {})
     print(f"adapting {agent.algorithm} on {agent.env_name} to partner {args.partner} by {args.method}: "
           f"{args.interactions} interactions, into {out}")
