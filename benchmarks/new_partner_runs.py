@@ -48,6 +48,8 @@ def main() -> None:
     parser.add_argument("agent", help="checkpoint, run directory or pretrained:NAME")
     parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=[*METHODS, REFERENCE])
     parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument("--first-run", type=int, default=0,
+                        help="seed of the first run (runs first-run .. first-run + runs - 1: more runs in pieces)")
     parser.add_argument("--interactions", type=int, default=500)
     parser.add_argument("--budget", default="paper", help="whose RILI-Transfer options (bank size, exploration)")
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
@@ -62,7 +64,7 @@ def main() -> None:
     agent = Agent.load(args.agent)  # adapt() leaves it unmodified: every run starts from the same agent
     for method in args.methods:
         started, curves = time.perf_counter(), []
-        for run in range(args.runs):
+        for run in range(args.first_run, args.first_run + args.runs):
             if method == REFERENCE:
                 curves.append(frozen_rewards(agent, args.interactions, run))
                 continue
@@ -75,7 +77,8 @@ def main() -> None:
         fifth = max(1, args.interactions // 5)
         means = rewards.mean(1)
         first, settled = within_tolerance(rewards.mean(0), fifth)
-        print(json.dumps({"agent": args.agent, "method": method, "runs": args.runs, "interactions": args.interactions,
+        print(json.dumps({"agent": args.agent, "method": method, "runs": args.runs, "first_run": args.first_run,
+                          "interactions": args.interactions,
                           "options": options if method == "transfer" else {},
                           "first_fifth": round(float(rewards[:, :fifth].mean()), 1),
                           "last_fifth": round(float(rewards[:, -fifth:].mean()), 1),

@@ -131,16 +131,18 @@ def test_transfer_executes_the_banks_best_trajectory(tiny_agent):
         np.testing.assert_allclose(record["actions"], transfer.bank.actions[best].numpy(), atol=1e-6)
 
 
-@pytest.mark.parametrize("recipe", ["paper", "default"])
-def test_the_lookahead_reads_z_from_the_history_with_the_row_appended(tiny_agent, recipe):
+@pytest.mark.parametrize("env, recipe, partner", [("circle", "paper", "new"), ("circle", "default", "new"),
+                                                   ("tower", "default", "ends-in")])  # Tower's z: a belief
+def test_the_lookahead_reads_z_from_the_history_with_the_row_appended(tiny_agent, env, recipe, partner):
     """next_latents(z)[r] is the z the encoder gives once row r, with the rewards the decoder predicts for it,
     has been played: the same history, shifted by one, as the buffer would hold it."""
     from rili.envs.core import InteractionRecord
 
-    agent = tiny_agent if recipe == "paper" else Agent("circle", "rili", seed=0, **{**TINY, "recipe": "default"})
+    agent = tiny_agent if recipe == "paper" else Agent(env, "rili", seed=0, **{**TINY, "recipe": recipe})
     if recipe == "default":
         agent.learn(30, progress=False)
-    transfer = Transfer(copy.deepcopy(agent), agent.make_env(partner="new"), bank_size=6, seed=2, lookahead=0.5)
+    transfer = Transfer(copy.deepcopy(agent), agent.make_env(**partner_env_kwargs(agent, partner)), bank_size=6,
+                        seed=2, lookahead=0.5)
     for _ in range(5):  # more than k = history interactions, so the oldest drops out
         transfer.interact()
     z = transfer.latent({})
@@ -151,7 +153,7 @@ def test_the_lookahead_reads_z_from_the_history_with_the_row_appended(tiny_agent
         played.add(InteractionRecord(obs=bank.obs[row].numpy(), next_obs=bank.next_obs[row].numpy(),
                                      actions=bank.actions[row].numpy(),
                                      rewards=(predicted[row] / played.reward_scale).numpy(),
-                                     strategy=np.zeros(transfer.env.strategy_dim), partner="new", info={}))
+                                     strategy=np.zeros(transfer.env.strategy_dim), partner=partner, info={}))
         expected = transfer.agent.decoder_latent(played.recent_history(transfer.agent.config.history))
         torch.testing.assert_close(next_latents[row], expected, rtol=1e-5, atol=1e-5)
 
@@ -440,6 +442,10 @@ def test_the_new_partner_benchmarks_frozen_reference_is_the_unadapted_agents_eva
     expected = -np.asarray(agent.rollout(env, 4, seed=1, policy="mean")["costs"])
     np.testing.assert_allclose(rewards[1], expected)
     assert not np.allclose(rewards[0], rewards[1])  # run r is seeded with r
+    # More runs in pieces: --first-run 1 is run 1 again.
+    new_partner_runs(str(tiny_run), "--methods", "frozen", "--runs", "1", "--first-run", "1", "--interactions", "4",
+                     "--save", str(tmp_path / "{method}-from-1.npy"))
+    np.testing.assert_allclose(np.load(tmp_path / "frozen-from-1.npy")[0], rewards[1])
 
 
 def test_the_new_partner_benchmark_takes_transfer_options_and_names_a_wrong_one(tiny_run, tmp_path):

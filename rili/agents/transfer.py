@@ -78,7 +78,9 @@ class TransferConfig:
             the encoder would read from the history with the row appended (its states, actions and predicted
             rewards; :meth:`Transfer.next_latents`). The choice then sees what a row does to the partner: on Robot's
             new partner, which keeps its goal only where the arm ends low, two rows that reach the same goal earn
-            the same now and differ in what comes next.
+            the same now and differ in what comes next. Measured (docs/results.md, experiment 2, "Looking one
+            interaction ahead"): with the repertoire's bank at 0.5 the best on Driving (no run sticks on a crashing
+            row), worse on Circle at 0.5 and 1, and on Robot it moves runs between its two modes; so it is off.
         repertoire: 0 (the paper's procedure): k-means picks the bank from the training buffer. Above 0: from the
             trained policy's own interactions with each original partner, this many per partner
             (:func:`~rili.agents.bank.repertoire`). The training buffer is mostly what the policy did while it
