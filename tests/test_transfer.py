@@ -358,7 +358,8 @@ def tiny_run(tmp_path_factory):
 def test_cli_adapt(tiny_run, tmp_path, method, capsys):
     out = tmp_path / method
     argv = ["adapt", str(tiny_run), "--partner", "new", "--method", method, "--interactions", "6", "--seed", "1",
-            "--out", str(out), "--no-progress", "--bank-size", "5"] + (["--repertoire", "20"] * (method == "transfer"))
+            "--out", str(out), "--no-progress", "--bank-size", "5"] + (["--repertoire", "20", "--lookahead", "0.5"]
+                                                                     * (method == "transfer"))
     assert main(argv) == 0
     assert "mean reward" in capsys.readouterr().out
     with open(out / "rewards.csv", newline="") as f:
@@ -370,7 +371,8 @@ def test_cli_adapt(tiny_run, tmp_path, method, capsys):
     if method == "transfer":
         assert (out / "transfer.pt").exists()
         assert set(rows[0]) == {"interaction", "reward", "choice", "explored"}
-        assert torch.load(out / "transfer.pt", weights_only=False)["config"]["repertoire"] == 20
+        config = torch.load(out / "transfer.pt", weights_only=False)["config"]
+        assert (config["repertoire"], config["lookahead"]) == (20, 0.5)
     else:
         assert agent.interactions_done == 6
 
