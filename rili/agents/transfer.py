@@ -80,7 +80,7 @@ class TransferConfig:
             new partner, which keeps its goal only where the arm ends low, two rows that reach the same goal earn
             the same now and differ in what comes next. Measured (docs/results.md, experiment 2, "Looking one
             interaction ahead"): with the repertoire's bank at 0.5 the best on Driving (no run sticks on a crashing
-            row), worse on Circle at 0.5 and 1, and on Robot it moves runs between its two modes; so it is off.
+            row) but worse on Circle, and on Robot still behind RILI-Resume over ten runs; so it is off.
         repertoire: 0 (the paper's procedure): k-means picks the bank from the training buffer. Above 0: from the
             trained policy's own interactions with each original partner, this many per partner
             (:func:`~rili.agents.bank.repertoire`). The training buffer is mostly what the policy did while it
