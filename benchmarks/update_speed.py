@@ -224,6 +224,7 @@ def bench_updates(repeats: int, per_repeat: int, baseline: str | None = None) ->
     if baseline:  # the same agents at an older revision, timed in the same repeats
         old = baseline_agent_class(baseline)
         agents.update({f"{name}@{baseline[:7]}": make_agent(name, cls=old) for name in ("rili", "sac", "lili")})
+        agents[f"{DEFAULT_RILI}@{baseline[:7]}"] = make_agent("rili", cls=old, sizes=None)
     for agent in agents.values():  # warm caches and the allocator
         time_updates(agent, 10)
     flops = {name: update_flops(agent) for name, agent in agents.items()}
@@ -259,7 +260,7 @@ def bench_updates(repeats: int, per_repeat: int, baseline: str | None = None) ->
             "updates_per_interaction": getattr(agents[name], "updates_per_interaction", None),  # None: --baseline
         }
     if baseline:
-        for name in ("rili", "sac", "lili"):
+        for name in ("rili", "sac", "lili", DEFAULT_RILI):
             before = f"{name}@{baseline[:7]}"
             out["algorithms"][name]["over_baseline"] = median(
                 [t / b for t, b in zip(samples[name], samples[before])])

@@ -2,6 +2,7 @@
 
     python benchmarks/wall_time.py circle rili 3000
     python benchmarks/wall_time.py circle rili 3000 --recipe paper
+    python benchmarks/wall_time.py circle rili 3000 --set encoder_hidden=128
 
 runs the CLI's training (the recipe's defaults, torch's own thread count, a run directory in a temporary folder
 that is removed afterwards) and prints one JSON line: the seconds it took, the CPU model, the cores, and the load
@@ -39,11 +40,13 @@ def main() -> None:
     parser.add_argument("algorithm")
     parser.add_argument("interactions", type=int)
     parser.add_argument("--recipe", default="default")
+    parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="passed on to rili train's --set")
     args = parser.parse_args()
     load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
         command = [sys.executable, "-m", "rili.cli", "train", args.env, args.algorithm, "--interactions",
-                   str(args.interactions), "--recipe", args.recipe, "--no-progress", "--out", str(Path(tmp) / "run")]
+                   str(args.interactions), "--recipe", args.recipe, *(["--set", *args.set] if args.set else []),
+                   "--no-progress", "--out", str(Path(tmp) / "run")]
         started = time.perf_counter()
         subprocess.run(command, check=True, stdout=subprocess.DEVNULL)
         seconds = time.perf_counter() - started

@@ -28,6 +28,20 @@ def mlp(in_dim: int, hidden: int, out_dim: int, layers: int = 2) -> nn.Sequentia
     return nn.Sequential(*modules)
 
 
+def narrow_input_mlp(net: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
+    """``net(x)`` for an :func:`mlp` that reads few inputs (a step's, the policy's), with its first layer
+    computed as x @ W^T, W^T made contiguous: the weight gradient is then x^T g, (in, hidden), rather
+    than g^T x, (hidden, in), a shape with a long reduction and a short side that MKL runs 1.3-4x slower
+    (a step embedding's 2 500 x 6 inputs: 0.38 against 1.22 ms, forward and backward; docs/performance.md)."""
+    first, *rest = net
+    lead = x.shape[:-1]
+    h = torch.addmm(first.bias, x.reshape(-1, x.shape[-1]), first.weight.t().contiguous())
+    h = h.view(*lead, h.shape[-1])
+    for layer in rest:
+        h = layer(h)
+    return h
+
+
 class StepEmbedding(nn.Module):
     """An interaction's embedding as the mean over its H steps of one small MLP of each step,
     phi(s_{t+1}, a_t, r_t, t / H), then a linear layer and ReLU (the ``encoder_per_step`` option).
@@ -53,7 +67,7 @@ class StepEmbedding(nn.Module):
         states, actions, rewards = x.split([h * self.obs_dim, h * self.act_dim, h], dim=-1)
         steps = torch.cat([states.reshape(*lead, h, self.obs_dim), actions.reshape(*lead, h, self.act_dim),
                            rewards.unsqueeze(-1), self.time.expand(*lead, h, 1)], dim=-1)
-        return torch.relu(self.out(torch.relu(self.step(steps)).mean(-2)))
+        return torch.relu(self.out(torch.relu(narrow_input_mlp(self.step, steps)).mean(-2)))
 
 
 class Encoder(nn.Module):
@@ -194,7 +208,7 @@ class Decoder(nn.Module):
         if not self.per_step:
             out = self.net(torch.cat([trajectory, z], dim=-1))
             return out[..., :h], out[..., h:].unflatten(-1, (h, self.predicted))
-        out = self.net(self._steps(trajectory, z))
+        out = narrow_input_mlp(self.net, self._steps(trajectory, z))
         return out[..., 0], out[..., 1:]
 
     def _steps(self, trajectory: torch.Tensor, z: torch.Tensor | None) -> torch.Tensor:
@@ -214,7 +228,7 @@ class Decoder(nn.Module):
             trajectory = trajectory * self.keep
         if not self.per_step:
             return self.net(trajectory).unflatten(-1, (self.horizon, self.types))
-        return self.net(self._steps(trajectory, None))
+        return narrow_input_mlp(self.net, self._steps(trajectory, None))
 
 
 class TypeBelief(nn.Module):
@@ -290,13 +304,7 @@ class Actor(nn.Module):
                                       + torch.log(self.scale).sum())
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        first, *rest = self.trunk
-        # The first layer as x @ W^T with W^T made contiguous: its weight gradient is then computed
-        # as x^T g, (in, hidden), rather than g^T x, (hidden, in); with few inputs (in ~ 15) the
-        # latter is a shape MKL splits badly over two threads (4x slower), the former is not.
-        h = torch.addmm(first.bias, x, first.weight.t().contiguous()) if x.dim() == 2 else first(x)
-        for layer in rest:
-            h = layer(h)
+        h = narrow_input_mlp(self.trunk, x)
         mean, log_std = h.chunk(2, dim=-1)
         return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
 
@@ -367,4 +375,6 @@ class TwinCritic(nn.Module):
         if self.layer_norm:
             h = nn.functional.layer_norm(h, h.shape[-1:])
         h = h.relu_()
-        return torch.baddbmm(b2, h, w2).squeeze(-1)
+        # One output: a multiply-and-sum, not a matmul (its K = 1 backward matmuls run at ~1 GFLOP/s: 0.56 against
+        # 1.33 ms forward and backward on 2 x 500 x 256, AMD EPYC, one thread)
+        return (h * w2.transpose(1, 2)).sum(-1) + b2.squeeze(-1)
