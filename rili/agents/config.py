@@ -305,7 +305,7 @@ RECIPES: dict[str, dict[str, Any]] = {
         # still pays; the same per interaction where interactions are shorter (Tower, H = 1), not 10x as far
         "interaction_discount": 0.95 ** 10,
         "min_updates_per_interaction": 10,  # Tower (H = 1) learns from 10 updates per interaction, not 1
-        "encoder_hidden": 256,  # with decoder_hidden: a latent that knows the partner more precisely
+        "encoder_hidden": 256,  # with decoder_hidden: a latent that knows the partner more precisely (Circle: 128)
         "decoder_hidden": 256,
         "decoder_sees_partner": False,  # Driving: z, not the partner car in the decoder's input, tells the merge lane
         # the latent learned step by step: each step's reward is a function of that step and the partner, so
@@ -344,8 +344,12 @@ ENV_RECIPES: dict[str, dict[str, dict[str, Any]]] = {
         # long stream shows that start once. One interaction in 50 starts a fresh history with a freshly drawn partner,
         # and the decoder also predicts the next z, so z knows how the partner responds. 3 seeds at 3 000: RILI 193.4 /
         # 176.9 / 185.4 (median 185.4) against 197 / 217 / 230 without, the Oracle 130.4 (median) against 153.4
-        # (docs/recipes.md, "The same at one restart in 50", "The Oracle under Circle's entry").
-        "circle": {"fresh_history": 0.02, "fresh_partner": True, "latent_dynamics_weight": 0.02},
+        # (docs/recipes.md, "The same at one restart in 50", "The Oracle under Circle's entry"). Its encoder and
+        # decoder 128 wide, not 256: the same learning (RILI 153.2 / 186.3 / 253.8, median 186.3, against 185.4) at
+        # 0.74x the time per update, so 3 000 interactions take 822 s on a 2-core AMD EPYC (docs/recipes.md, "A
+        # narrower latent on Circle").
+        "circle": {"fresh_history": 0.02, "fresh_partner": True, "latent_dynamics_weight": 0.02,
+                   "encoder_hidden": 128, "decoder_hidden": 128},
     },
 }
 
