@@ -38,9 +38,10 @@ def test_a_recipe_tunes_one_environment_under_the_overrides(tmp_path):
     assert make_config("oracle", env="rili/Tower-v0").random_interactions == share
     circle = make_config("rili", env="circle")
     assert circle.fresh_partner and circle.fresh_history > 0 and circle.latent_dynamics_weight > 0
-    # Circle's narrower latent is its own: the shared recipe's widths elsewhere, the paper's under paper
+    # Circle's and Driving's narrower latent is theirs: the shared recipe's widths elsewhere, the paper's under paper
     assert (circle.encoder_hidden, circle.decoder_hidden) == (128, 128)
-    assert (make_config("rili", env="driving").encoder_hidden, make_config("rili").decoder_hidden) == (256, 256)
+    assert make_config("rili", env="driving").encoder_hidden == 128
+    assert (make_config("rili", env="robot").encoder_hidden, make_config("rili").decoder_hidden) == (256, 256)
     assert make_config("rili", "paper", env="circle").decoder_hidden == AgentConfig.decoder_hidden
     assert not make_config("rili").fresh_partner and not make_config("rili", env="circle-n").fresh_partner
     assert not make_config("rili", "paper", env="circle").fresh_partner

@@ -305,7 +305,7 @@ RECIPES: dict[str, dict[str, Any]] = {
         # still pays; the same per interaction where interactions are shorter (Tower, H = 1), not 10x as far
         "interaction_discount": 0.95 ** 10,
         "min_updates_per_interaction": 10,  # Tower (H = 1) learns from 10 updates per interaction, not 1
-        "encoder_hidden": 256,  # with decoder_hidden: a latent that knows the partner more precisely (Circle: 128)
+        "encoder_hidden": 256,  # with decoder_hidden: a latent that knows the partner (Circle, Driving: 128)
         "decoder_hidden": 256,
         "decoder_sees_partner": False,  # Driving: z, not the partner car in the decoder's input, tells the merge lane
         # the latent learned step by step: each step's reward is a function of that step and the partner, so
@@ -338,7 +338,9 @@ ENV_RECIPES: dict[str, dict[str, dict[str, Any]]] = {
         # Driving: LayerNorm after each hidden layer of the critics, whose targets mix rare crashes (a penalty of 100
         # or more) with small steering costs. Measured, 3 seeds each at 3 000: the Oracle 15.8 (median) against
         # 17.5 without, RILI 16.6-17.3 against 16.8-18.2, at no extra time (docs/recipes.md, "LayerNorm critics").
-        "driving": {"critic_layer_norm": True},
+        # Its encoder and decoder 128 wide, as Circle's: RILI 16.7 / 16.1 / 15.9 (median 16.1) against 17.3 / 16.6 /
+        # 16.7 with 256, at 0.75x the time per update (docs/recipes.md, "A narrower latent on Circle", Driving's table).
+        "driving": {"critic_layer_norm": True, "encoder_hidden": 128, "decoder_hidden": 128},
         # Circle: an evaluation (and a new person, experiment 2) starts from an empty history and a partner found
         # anywhere, and its first interactions decide where Dynamics 2 gets held for the rest of it; a training of one
         # long stream shows that start once. One interaction in 50 starts a fresh history with a freshly drawn partner,
