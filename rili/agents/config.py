@@ -305,7 +305,7 @@ RECIPES: dict[str, dict[str, Any]] = {
         # still pays; the same per interaction where interactions are shorter (Tower, H = 1), not 10x as far
         "interaction_discount": 0.95 ** 10,
         "min_updates_per_interaction": 10,  # Tower (H = 1) learns from 10 updates per interaction, not 1
-        "encoder_hidden": 256,  # with decoder_hidden: a latent that knows the partner (Circle, Driving: 128)
+        "encoder_hidden": 256,  # with decoder_hidden: a more precise latent (Circle, Driving: 128 does as well, faster)
         "decoder_hidden": 256,
         "decoder_sees_partner": False,  # Driving: z, not the partner car in the decoder's input, tells the merge lane
         # the latent learned step by step: each step's reward is a function of that step and the partner, so
