@@ -413,6 +413,32 @@ def test_learning_curves_end_to_end(smoke_dir):
     assert (smoke_dir / "runs2" / "learning-curves" / "circle-rili-default-s1" / "curve.json").exists()
 
 
+def test_learning_curves_refuse_a_curve_trained_under_another_configuration(tmp_path):
+    """A run whose recipe has changed since (Circle's encoder, say) is an error, not its old curve reused."""
+    import json
+    from dataclasses import replace
+
+    from rili.experiments.common import make_context
+    from rili.experiments.learning_curves import CURVE_FILE, CurveTask, report, train_specs
+    from rili.runs import RUN_FILE
+
+    smoke = BUDGETS["smoke"]
+    spec = next(s for s in train_specs(smoke, 1, ["circle"], ["default"]) if s.algorithm == "rili")
+    run_dir = tmp_path / "runs" / "learning-curves" / spec.name
+    run_dir.mkdir(parents=True)
+    older = replace(spec, interactions=1, config={**spec.config, "encoder_hidden": 7})
+    (run_dir / RUN_FILE).write_text(json.dumps(older.record()))
+    settings = {"interactions": spec.eval_interactions, "seed": spec.eval_seed, "policy": "mean"}
+    marks = {str(m): {"costs": {"dynamics1": 1.0}, "latent_r2": 0.5} for m in range(1, spec.interactions + 1)}
+    (run_dir / CURVE_FILE).write_text(json.dumps({"settings": settings, "marks": marks}))
+    ctx = make_context("learning-curves", "smoke", tmp_path / "out", tmp_path / "runs")
+    with pytest.raises(ValueError, match=f"{spec.name} holds another training \\(differs in config\\)"):
+        report(smoke, 1, ctx, envs=["circle"], recipes=["default"])
+    with pytest.raises(ValueError, match="differs in config"):
+        CurveTask((spec,), str(tmp_path / "runs"), (spec.interactions,))()
+    assert json.loads((run_dir / CURVE_FILE).read_text())["marks"] == marks  # nothing lost
+
+
 def test_experiments_refuse_unknown_recipes_and_misplaced_options(tmp_path):
     with pytest.raises(ValueError, match="unknown recipe 'fast'; accepted: paper, default"):
         run_experiment("learning-curves", budget="smoke", out=tmp_path, recipe=["fast"])

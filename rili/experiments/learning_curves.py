@@ -19,7 +19,8 @@ Outputs in the experiment folder:
 Every training is checkpointed in its own run directory (``RUNS/learning-curves/<name>``); the seeds of one
 training train together as a population (``--population-size`` caps a block; the population's manifest in
 ``RUNS/learning-curves/populations/``); a mark once evaluated is stored in the run's ``curve.json``, so a
-rerun only does what is missing.
+rerun only does what is missing. A run directory that holds another training (say, one trained under a recipe
+since changed) is an error, not a curve reused.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ from rili.experiments.budgets import Budget
 from rili.experiments.common import Context, footer, pyplot, save_figure, write_csv
 from rili.experiments.runs import TrainSpec, run_tasks, seed_blocks
 from rili.io import atomic_write_json, atomic_write_text, read_if_matching
-from rili.runs import train, train_population
+from rili.runs import RUN_FILE, check_run_dir, train, train_population
 
 NAME = "learning-curves"
 ENVS = ("circle", "driving", "robot", "tower")
@@ -64,6 +65,22 @@ def train_specs(budget: Budget, seeds: int, envs: Sequence[str], recipes: Sequen
             for env in envs for algorithm, recipe in pairs for seed in range(seeds)]
 
 
+def stored_curve(spec: TrainSpec, run_dir: Path) -> dict[str, Any] | None:
+    """The evaluations in ``run_dir``'s ``curve.json`` under ``spec``'s evaluation settings (None: none yet).
+
+    Raises ValueError if ``run_dir`` holds a training other than ``spec``'s, so that a curve trained under
+    another configuration is never reported, or continued, as this one.
+    """
+    if (run_dir / RUN_FILE).exists():
+        check_run_dir(spec, run_dir)
+    return read_if_matching(run_dir / CURVE_FILE, {"settings": eval_settings(spec)})
+
+
+def eval_settings(spec: TrainSpec) -> dict[str, Any]:
+    """How a curve's marks are evaluated: they are kept only under the same settings."""
+    return {"interactions": spec.eval_interactions, "seed": spec.eval_seed, "policy": "mean"}
+
+
 def marks(total: int, count: int) -> list[int]:
     """``count`` evenly spaced evaluation points up to ``total`` (at least 1 apart)."""
     return sorted({max(1, round(total * (i + 1) / count)) for i in range(count)})
@@ -87,9 +104,8 @@ class CurveTask:
         lead = self.specs[0]
         run_dirs = [Path(self.runs_dir) / NAME / spec.name for spec in self.specs]  # apart from experiment 1's
         paths = [run_dir / CURVE_FILE for run_dir in run_dirs]
-        settings = {"interactions": lead.eval_interactions, "seed": lead.eval_seed, "policy": "mean"}
-        stored = [read_if_matching(path, {"settings": settings}) or {"settings": settings, "marks": {}}
-                  for path in paths]
+        stored = [stored_curve(spec, run_dir) or {"settings": eval_settings(spec), "marks": {}}
+                  for spec, run_dir in zip(self.specs, run_dirs)]
         started = time.perf_counter()
         for point in self.points:
             if all(str(point) in s["marks"] for s in stored):
@@ -158,8 +174,7 @@ def report(budget: Budget, seeds: int, ctx: Context, command: str = "", envs: Se
     rows = []
     for spec in train_specs(budget, seeds, envs, recipes):
         run_dir = Path(ctx.runs) / NAME / spec.name
-        stored = read_if_matching(run_dir / CURVE_FILE, {"settings": {
-            "interactions": spec.eval_interactions, "seed": spec.eval_seed, "policy": "mean"}})
+        stored = stored_curve(spec, run_dir)
         seconds = training_seconds(run_dir)
         for point, mark in (stored or {"marks": {}})["marks"].items():
             for partner, cost in mark["costs"].items():
