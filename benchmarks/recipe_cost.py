@@ -35,13 +35,13 @@ def main() -> None:
     for agent in agents.values():  # warmup never ends: random actions, no updates while filling
         agent.learn(200, progress=False)
         for _ in range(3):
-            agent._update()
+            agent.update()
     times: dict[str, list[float]] = {name: [] for name in agents}
     for r in range(args.repeats):
         for name in (list(agents) if r % 2 == 0 else list(agents)[::-1]):
             started = time.perf_counter()
             for _ in range(args.updates):
-                agents[name]._update()
+                agents[name].update()
             times[name].append(1000 * (time.perf_counter() - started) / args.updates)
     ms = {name: statistics.median(t) for name, t in times.items()}
     print(json.dumps({"env": args.env, "algorithm": args.algorithm, "recipe": args.recipe, "set": args.set,

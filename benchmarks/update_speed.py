@@ -139,12 +139,17 @@ def make_agent(algorithm: str, env: str = "circle", cls=None, sizes: dict | None
     return agent
 
 
+def one_update(agent: Agent) -> dict:
+    """One gradient update: ``Agent.update``, or ``_update`` in a ``--baseline`` revision from before its rename."""
+    return (agent.update if hasattr(agent, "update") else agent._update)()
+
+
 def time_updates(agent: Agent, n: int) -> float:
     """Seconds per update over ``n`` consecutive updates."""
     sync()
     start = time.perf_counter()
     for _ in range(n):
-        agent._update()
+        one_update(agent)
     sync()
     return (time.perf_counter() - start) / n
 
@@ -167,7 +172,7 @@ def dense_matmul_seconds(n: int = 50, m: int = 500, k: int = 256, p: int = 256) 
 
 def update_flops(agent: Agent) -> int:
     with FlopCounterMode(display=False) as counter:
-        agent._update()
+        one_update(agent)
     return int(counter.get_total_flops())
 
 
@@ -189,7 +194,7 @@ class _RecordMatmuls(TorchDispatchMode):
 def record_matmuls(agent: Agent) -> list:
     recorder = _RecordMatmuls()
     with recorder:
-        agent._update()
+        one_update(agent)
     replay = []
     for func, spec, kwargs in recorder.calls:
         args = [_strided_randn(s[1], s[2]) if s[0] == "T" else s[1] for s in spec]
@@ -269,7 +274,7 @@ def bench_updates(repeats: int, per_repeat: int, baseline: str | None = None) ->
 
 
 def bench_loop(repeats: int) -> dict:
-    """``Agent.learn`` one interaction at a time, its ``_update`` calls timed inside it: the ratio
+    """``Agent.learn`` one interaction at a time, its ``update`` calls timed inside it: the ratio
     of the whole interaction's time to the time of its own updates (measured in the same
     interval, so load from other processes hits both) is what the loop adds to its updates."""
     out = {}
@@ -281,7 +286,7 @@ def bench_loop(repeats: int) -> dict:
             out[env] = {"skipped": str(exc)}
             continue
         inside = [0.0]
-        update = agent._update
+        update = agent.update
 
         def timed_update():
             sync()
@@ -291,7 +296,7 @@ def bench_loop(repeats: int) -> dict:
             inside[0] += time.perf_counter() - start
             return stats
 
-        agent._update = timed_update
+        agent.update = timed_update
         loop, updates, ratios = [], [], []
         agent.learn(1, progress=False)
         for _ in range(repeats):
@@ -344,7 +349,7 @@ def memory_child(env: str) -> dict:
         buf.add(InteractionRecord(rng.normal(size=(h, o)), rng.normal(size=(h, o)), rng.normal(size=(h, a)),
                                   rng.normal(size=h), rng.normal(size=s), f"p{i % 4}", {}))
     for _ in range(3):
-        agent._update()
+        agent.update()
     tensor_mb = sum(v.numel() * v.element_size() for v in vars(buf).values() if isinstance(v, torch.Tensor)) / 2**20
     return {"env": env, "interactions": len(buf), "rss_before_agent_mb": before, "rss_after_mb": _rss_mb(),
             "agent_and_buffer_mb": _rss_mb() - before, "buffer_tensors_mb": tensor_mb,
@@ -429,7 +434,7 @@ def population_memory_child(size: int) -> dict:
                                                 f"p{i % 4}", {}))
         member.interactions_done = MEMORY_INTERACTIONS
     for _ in range(3):
-        population._update()
+        population.update()
     return {"size": size, "interactions_per_member": MEMORY_INTERACTIONS, "population_mb": _rss_mb() - before,
             "peak_rss_mb": _peak_rss_mb()}
 

@@ -253,7 +253,7 @@ def test_critic_target_crosses_the_interaction_boundary_with_the_next_latent():
         seen.setdefault("x_next", args[0].clone())
 
     hook = agent.critic_target.register_forward_pre_hook(capture_input)
-    agent._update()
+    agent.update()
     hook.remove()
     w, x_next = seen["w"], seen["x_next"]
     b, h, d = w.obs.shape[0], agent.horizon, agent.obs_dim
@@ -319,7 +319,7 @@ def test_prioritised_replay_weights_the_critics_errors_and_stores_them_as_priori
         return seen["out"]
 
     agent.buffer.sample, agent.critic_loss = capture_sample, capture_loss
-    agent._update()
+    agent.update()
     w, (x, a, x_next, rewards, noise_next, alpha, weights) = seen["w"], seen["args"]
     h = agent.horizon
     assert weights.shape == (len(w.index) * h,) and torch.equal(weights.view(-1, h)[:, 0], w.weights)

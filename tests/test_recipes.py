@@ -342,7 +342,7 @@ def test_a_slow_policy_encoder_follows_the_encoder_and_is_checkpointed(tmp_path)
     before = [p.detach().clone() for p in agent.policy_encoder.parameters()]
     agent.learn(TINY["warmup"], progress=False)
     w = agent.buffer.sample(4, agent.config.history, agent.rng)
-    agent._update()
+    agent.update()
     online = [p.detach() for p in agent.encoder.parameters()]
     for b, p, o in zip(before, agent.policy_encoder.parameters(), online):
         torch.testing.assert_close(p, b + 0.1 * (o - b))  # one Polyak step towards the trained encoder

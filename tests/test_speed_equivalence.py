@@ -1,6 +1,6 @@
 """The fast update learns exactly what the plain one does.
 
-``Agent._update`` runs both critics as one batched ensemble, fused Adam, a shared backward pass
+``Agent.update`` runs both critics as one batched ensemble, fused Adam, a shared backward pass
 for the actor and the temperature and a simplified log-probability. :func:`reference_update`
 below is the same update written plainly from the paper's equations — two separate Q-MLPs,
 ``F.mse_loss`` per critic, textbook Adam, one backward pass per loss — and it must produce the
@@ -247,7 +247,7 @@ def test_fast_update_matches_the_plain_reference(env, algorithm, variant):
     reference = Reference(agent)
     reference.assert_same_weights(atol=0)
     for step in range(8):
-        ours = {k: float(v) for k, v in agent._update().items()}
+        ours = {k: float(v) for k, v in agent.update().items()}
         theirs = reference.update()
         assert ours.keys() == theirs.keys()
         for key in ours:
@@ -307,7 +307,7 @@ def test_cuda_updates_match_the_cpus(algorithm):
     state = cpu.state_dict()
     gpu.load_state_dict(state)
     for _ in range(8):
-        ours, theirs = cpu._update(), gpu._update()
+        ours, theirs = cpu.update(), gpu.update()
         for key in ours:
             torch.testing.assert_close(theirs[key].cpu(), ours[key], rtol=1e-3, atol=1e-4)
 

@@ -6,7 +6,7 @@ person), :meth:`Agent.reset` starts the next interaction, :meth:`Agent.next_late
 :meth:`Agent.act` chooses each action (:meth:`Agent.run_interaction` plays a whole interaction
 with it) and :meth:`Agent.observe` stores the finished interaction and takes the scheduled
 updates; :meth:`Agent.learn` is that cycle in a loop, with logging and checkpoints.
-``_update`` is the paper's method in one place — the encoder/decoder step on Equation 1, then
+:meth:`Agent.update` is the paper's method in one place — the encoder/decoder step on Equation 1, then
 SAC on Equation 2, whose critic bootstraps across the boundary of an interaction into the next
 interaction's first state and latent strategy (with the recipe's options: the previous step's reward
 as an input, n-step targets, a slowly moving encoder for the policy); ``evaluate`` measures cost per partner;
@@ -389,7 +389,7 @@ class Agent:
         n = self.store(record)
         sums: dict[str, torch.Tensor] = {}
         for _ in range(n):
-            for key, value in self._update().items():
+            for key, value in self.update().items():
                 sums[key] = sums.get(key, 0.0) + value
         return {key: float(value) / n for key, value in sums.items()} if n else {}
 
@@ -668,7 +668,7 @@ class Agent:
             return None
         return weights.to(self.device).repeat_interleave(self.horizon, dim=-1)
 
-    def _update(self) -> dict[str, torch.Tensor]:
+    def update(self) -> dict[str, torch.Tensor]:
         """One gradient update on a batch of windows of k + 1 consecutive interactions."""
         cfg, h, dev = self.config, self.horizon, self.device
         w = self.sample_windows()

@@ -212,12 +212,12 @@ class Population:
                 self.optimisers[attr].state.clear()
         sums: dict[str, torch.Tensor] = {}
         for _ in range(n):
-            for key, value in self._update().items():
+            for key, value in self.update().items():
                 sums[key] = sums.get(key, 0.0) + value
         return [{key: float(value[k]) / n for key, value in sums.items()} for k in range(len(self.members))]
 
-    def _update(self) -> dict[str, torch.Tensor]:
-        """One gradient update of every member (:meth:`Agent._update`, batched): (S,) statistics."""
+    def update(self) -> dict[str, torch.Tensor]:
+        """One gradient update of every member (:meth:`Agent.update`, batched): (S,) statistics."""
         lead, cfg, dev, members = self.members[0], self.config, self.device, self.members
         b, h, s = cfg.batch_size, lead.horizon, len(members)
         sampled = [m.sample_windows() for m in members]
