@@ -236,6 +236,21 @@ def test_every_algorithm_learns_a_few_interactions(algorithm):
     assert ("decoder_loss" in rows[-1]) == (agent.config.latent == "learned")
 
 
+@pytest.mark.parametrize("algorithm", ["sac", "oracle"])
+def test_an_agent_without_a_learned_latent_trains_the_same_whatever_its_latent_widths(algorithm):
+    """SAC and the Oracle build no encoder or decoder, so their widths cannot change what they learn: an
+    experiment may keep their runs when only those widths change (docs/results.md, session 33)."""
+    def trained(width: int) -> Agent:
+        agent = Agent("circle", algorithm, seed=0, **{**TINY, "encoder_hidden": width, "decoder_hidden": width})
+        agent.learn(8, progress=False)
+        return agent
+
+    narrow, wide = trained(8), trained(24)
+    assert narrow.encoder is None and narrow.decoder is None and narrow.updates_done > 0
+    for a, b in ((narrow.actor, wide.actor), (narrow.critic, wide.critic)):
+        assert all(torch.equal(p, q) for p, q in zip(a.parameters(), b.parameters()))
+
+
 def test_critic_target_crosses_the_interaction_boundary_with_the_next_latent():
     """Eq. 2's discount runs across interactions: after the last step the critic bootstraps
     into s_0 of interaction n + 1 with z^{n+1}."""
