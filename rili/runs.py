@@ -86,8 +86,9 @@ def read_run(run_dir: str | os.PathLike) -> RunSpec:
     return RunSpec(**{k: v for k, v in run.items() if k in known})
 
 
-def check_run_dir(spec: RunSpec, run_dir: str | os.PathLike) -> None:
-    """Raise ValueError if ``run_dir`` holds a training other than ``spec``'s.
+def check_run_dir(spec: RunSpec, run_dir: str | os.PathLike,
+                  remedy: str = "use another --out (or delete it) to train this one") -> None:
+    """Raise ValueError if ``run_dir`` holds a training other than ``spec``'s (the message ends with ``remedy``).
 
     The same training is the same environment, algorithm, seed, environment arguments and
     resolved configuration (``checkpoint_every`` does not change what is learned). Asked for
@@ -102,8 +103,7 @@ def check_run_dir(spec: RunSpec, run_dir: str | os.PathLike) -> None:
     if have.interactions > wanted.interactions:
         diff.append("interactions")
     if diff:
-        raise ValueError(f"{run_dir} holds another training (differs in {', '.join(diff)}); "
-                         "use another --out (or delete it) to train this one")
+        raise ValueError(f"{run_dir} holds another training (differs in {', '.join(diff)}); {remedy}")
 
 
 def is_trained(spec: RunSpec, run_dir: str | os.PathLike) -> bool:

@@ -434,7 +434,7 @@ def test_learning_curves_refuse_a_curve_trained_under_another_configuration(tmp_
     ctx = make_context("learning-curves", "smoke", tmp_path / "out", tmp_path / "runs")
     with pytest.raises(ValueError, match=f"{spec.name} holds another training \\(differs in config\\)"):
         report(smoke, 1, ctx, envs=["circle"], recipes=["default"])
-    with pytest.raises(ValueError, match="differs in config"):
+    with pytest.raises(ValueError, match=r"in config\); not the one this experiment asks for: pass another --runs"):
         CurveTask((spec,), str(tmp_path / "runs"), (spec.interactions,))()
     assert json.loads((run_dir / CURVE_FILE).read_text())["marks"] == marks  # nothing lost
 

@@ -72,11 +72,8 @@ def stored_curve(spec: TrainSpec, run_dir: Path) -> dict[str, Any] | None:
     another configuration is never reported, or continued, as this one.
     """
     if (run_dir / RUN_FILE).exists():
-        try:
-            check_run_dir(spec, run_dir)
-        except ValueError as exc:
-            raise ValueError(f"{str(exc).split(';')[0]}, not the one this experiment asks for; pass another --runs "
-                             "folder (or delete that run) to train it") from None
+        check_run_dir(spec, run_dir, remedy="not the one this experiment asks for: pass another --runs folder (or "
+                      "delete that run) to train it")
     return read_if_matching(run_dir / CURVE_FILE, {"settings": eval_settings(spec)})
 
 
