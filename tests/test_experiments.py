@@ -419,7 +419,7 @@ def test_learning_curves_refuse_a_curve_trained_under_another_configuration(tmp_
     from dataclasses import replace
 
     from rili.experiments.common import make_context
-    from rili.experiments.learning_curves import CURVE_FILE, CurveTask, report, train_specs
+    from rili.experiments.learning_curves import CURVE_FILE, CurveTask, eval_settings, report, train_specs
     from rili.runs import RUN_FILE
 
     smoke = BUDGETS["smoke"]
@@ -428,9 +428,8 @@ def test_learning_curves_refuse_a_curve_trained_under_another_configuration(tmp_
     run_dir.mkdir(parents=True)
     older = replace(spec, interactions=1, config={**spec.config, "encoder_hidden": 7})
     (run_dir / RUN_FILE).write_text(json.dumps(older.record()))
-    settings = {"interactions": spec.eval_interactions, "seed": spec.eval_seed, "policy": "mean"}
     marks = {str(m): {"costs": {"dynamics1": 1.0}, "latent_r2": 0.5} for m in range(1, spec.interactions + 1)}
-    (run_dir / CURVE_FILE).write_text(json.dumps({"settings": settings, "marks": marks}))
+    (run_dir / CURVE_FILE).write_text(json.dumps({"settings": eval_settings(spec), "marks": marks}))
     ctx = make_context("learning-curves", "smoke", tmp_path / "out", tmp_path / "runs")
     with pytest.raises(ValueError, match=f"{spec.name} holds another training \\(differs in config\\)"):
         report(smoke, 1, ctx, envs=["circle"], recipes=["default"])
