@@ -148,6 +148,11 @@ class AgentConfig:
             actions: a fixed set for the mean action, so that evaluation stays deterministic, fresh ones for each
             sample. Where the reward counts the actions' order (Tower), the actor's gradient steps cannot cross from
             one order to a better one the critic knows, through the worse orders in between. 0: the policy's action.
+        swap_interactions: after warmup, the probability that a training interaction not drawn at random is played
+            with the policy's sampled actions, two of their coordinates (drawn as it starts) exchanged throughout.
+            Where the reward counts only the order of the action's coordinates (Tower's pushes), a tower with two
+            blocks wrong is one exchange from the right one, which the policy's noise never tries; one exchange in
+            six of the pushes fixes it. 0: the policy's action.
         reset_at: interaction counts at which the actor, the critics (and their targets), their optimisers and
             the temperature start afresh from new random weights, keeping the replay buffer and the latent's
             encoder and decoder ("Sample-efficient RL by breaking the replay ratio barrier"): networks that fitted
@@ -203,6 +208,7 @@ class AgentConfig:
     fresh_history: float = 0.0
     fresh_partner: bool = False
     action_candidates: int = 0
+    swap_interactions: float = 0.0
     reset_at: tuple[int, ...] = ()
     updates_per_step: float = 1.0
     min_updates_per_interaction: float = 0.0
@@ -262,6 +268,8 @@ class AgentConfig:
             (self.action_candidates >= 0, f"action_candidates must be >= 0, got {self.action_candidates}"),
             (0.0 <= self.random_interactions <= 1.0,
              f"random_interactions must lie in [0, 1] (a probability), got {self.random_interactions}"),
+            (0.0 <= self.swap_interactions <= 1.0,
+             f"swap_interactions must lie in [0, 1] (a probability), got {self.swap_interactions}"),
             (0.0 <= self.fresh_history <= 1.0,
              f"fresh_history must lie in [0, 1] (a probability), got {self.fresh_history}"),
             (not (self.fresh_partner and self.fresh_history <= 0),
