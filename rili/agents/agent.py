@@ -440,8 +440,11 @@ class Agent:
         nets: list[torch.nn.Module] = []
         if actor:
             nets.append(Actor(policy_in, self.act_dim, cfg.hidden, self.action_low, self.action_high))
+        # critic_fourier_inputs="state_action": the policy input's state (its first obs_dim entries) and the action
+        fourier_inputs = None if cfg.critic_fourier_inputs == "all" else \
+            [*range(self.obs_dim), *range(policy_in, policy_in + self.act_dim)]
         return nets + [TwinCritic(policy_in, self.act_dim, cfg.hidden, cfg.critic_layer_norm,
-                                  cfg.critic_fourier_features, cfg.critic_fourier_scale)]
+                                  cfg.critic_fourier_features, cfg.critic_fourier_scale, fourier_inputs)]
 
     @torch.no_grad()
     def reset_networks(self) -> None:

@@ -63,6 +63,9 @@ class AgentConfig:
             unit circle) is a high frequency, which a plain MLP fits late. 0: none (the paper's).
         critic_fourier_scale: the standard deviation of that matrix's entries (radians per unit of input; 3 measured
             best on the Circle Oracle, 10 much worse: docs/recipes.md).
+        critic_fourier_inputs: what those features read: ``"all"`` (the state, t / H, z, the reward fed back and the
+            action) or ``"state_action"`` (the state and the action alone: where the value jumps is where the robot
+            ends, a function of those; z's ten entries would make the phases vary about twice as fast).
         n_step: the critic's targets sum up to n rewards before bootstrapping, never past the end
             of the interaction (there they bootstrap into the next one's start); 1 is SAC's one-step
             target (see :func:`rili.agents.agent.n_step_targets`).
@@ -186,6 +189,7 @@ class AgentConfig:
     critic_layer_norm: bool = False
     critic_fourier_features: int = 0
     critic_fourier_scale: float = 3.0
+    critic_fourier_inputs: str = "all"
     per_step_decoder: bool = False
     n_step: int = 1
     policy_encoder_tau: float | None = None
@@ -244,6 +248,8 @@ class AgentConfig:
             (self.critic_fourier_features >= 0,
              f"critic_fourier_features must be >= 0, got {self.critic_fourier_features}"),
             (self.critic_fourier_scale > 0, f"critic_fourier_scale must be positive, got {self.critic_fourier_scale}"),
+            (self.critic_fourier_inputs in ("all", "state_action"),
+             f"critic_fourier_inputs must be one of all, state_action, got {self.critic_fourier_inputs!r}"),
             (self.n_step >= 1, f"n_step must be at least 1, got {self.n_step}"),
             (not (self.refine_latent and self.policy_encoder_tau is not None),
              "refine_latent and policy_encoder_tau do not combine: "
