@@ -447,7 +447,7 @@ def test_act_is_the_one_way_to_act():
     a = agent.act(obs, 0, z)
     assert agent.env.action_space.contains(a.astype(np.float32))
     np.testing.assert_array_equal(agent.act(obs, 0, z, "mean"), agent.predict(obs, 0, z, deterministic=True))
-    with pytest.raises(ValueError, match="sample, mean, random, swap"):
+    with pytest.raises(ValueError, match="sample, mean, random"):
         agent.act(obs, 0, z, "greedy")
     agent.interactions_done = TINY["warmup"]
     assert agent.training_policy() == "sample"
@@ -483,47 +483,6 @@ def test_random_interactions_are_drawn_per_interaction_after_warmup():
         assert (agent.rng.bit_generator.state != before) == draws
     with pytest.raises(ValueError, match="random_interactions must lie in"):
         make_config("rili", random_interactions=1.5)
-
-
-def test_swap_interactions_play_the_policy_with_two_coordinates_exchanged():
-    """``swap_interactions``: after warmup a share of the training interactions not played at random plays the
-    policy's sample with two action coordinates exchanged, the pair drawn as it starts; 0 draws nothing."""
-    agent = Agent("tower", "oracle", seed=0, swap_interactions=0.5, random_interactions=0.0, **TINY)
-    seen = []
-    for _ in range(200):
-        obs, info = agent.reset()
-        seen.append(agent.training_policy())
-        z = agent.next_latent(info)
-        if seen[-1] == "swap":
-            i, j = agent._swap_pair
-            assert i != j
-            state = agent.torch_rng.get_state()
-            sample = agent.predict(obs, 0, z, deterministic=False)
-            agent.torch_rng.set_state(state)  # the same noise: the action is that sample, i and j exchanged
-            swapped = agent.act(obs, 0, z)
-            expected = sample.copy()
-            expected[[i, j]] = sample[[j, i]]
-            np.testing.assert_array_equal(swapped, expected)
-            assert not np.allclose(swapped, sample)
-        agent.interactions_done += 1
-    assert seen[:TINY["warmup"]] == ["random"] * TINY["warmup"]
-    share = seen[TINY["warmup"]:].count("swap") / len(seen[TINY["warmup"]:])
-    assert 0.4 < share < 0.6
-    with_random = Agent("tower", "oracle", seed=0, swap_interactions=1.0, random_interactions=0.5, **TINY)
-    with_random.interactions_done = TINY["warmup"]
-    drawn = []
-    for _ in range(100):
-        with_random.reset()
-        drawn.append(with_random.training_policy())
-    assert set(drawn) == {"random", "swap"}  # a random interaction is not also a swap one
-    for p, draws in ((0.0, False), (0.5, True)):  # nothing drawn for it with 0
-        agent = Agent("tower", "oracle", seed=0, swap_interactions=p, random_interactions=0.0, **TINY)
-        agent.interactions_done = TINY["warmup"]
-        before = agent.rng.bit_generator.state
-        agent.reset()
-        assert (agent.rng.bit_generator.state != before) == draws
-    with pytest.raises(ValueError, match="swap_interactions must lie in"):
-        make_config("rili", swap_interactions=-0.1)
 
 
 def test_random_when_failing_plays_at_random_only_after_an_interaction_worse_than_the_recent_mean():

@@ -189,23 +189,6 @@ def test_a_fourier_critic_also_reads_sin_and_cos_of_its_input_through_fixed_freq
         make_config("oracle", critic_fourier_scale=0.0)
 
 
-def test_fourier_features_of_the_state_and_action_alone_do_not_read_z():
-    """``critic_fourier_inputs="state_action"``: the phases read the policy input's state and the action only,
-    from the same draws as ``"all"``; z, t / H and the reward fed back enter the critic as plain inputs alone."""
-    torch.manual_seed(0)
-    every = TwinCritic(5, 2, 16, fourier_features=3)
-    torch.manual_seed(0)
-    some = TwinCritic(5, 2, 16, fourier_features=3, fourier_inputs=[0, 1, 5, 6])
-    torch.testing.assert_close(some.frequencies[[0, 1, 5, 6]], every.frequencies[[0, 1, 5, 6]])
-    assert not some.frequencies[2:5].any() and every.frequencies[2:5].all()
-    agent = Agent("circle", "rili", seed=0, critic_fourier_features=4, critic_fourier_inputs="state_action",
-                  hidden=16, encoder_hidden=8, decoder_hidden=8, batch_size=4, warmup=2)
-    rows = agent.critic.frequencies.abs().sum(1) > 0  # Circle: the state (x, y) first, the action (dx, dy) last
-    assert rows.tolist() == [True, True] + [False] * (len(rows) - 4) + [True, True]
-    with pytest.raises(ValueError, match="critic_fourier_inputs must be one of all, state_action"):
-        make_config("oracle", critic_fourier_inputs="z")
-
-
 def test_the_probe_reads_a_linear_latent_and_not_noise():
     rng = np.random.default_rng(0)
     strategies = rng.normal(size=(400, 2))

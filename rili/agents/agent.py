@@ -110,9 +110,6 @@ class Agent:
         self.act_dim = env.action_space.shape[0]
         self.action_low = env.action_space.low.astype(np.float64)
         self.action_high = env.action_space.high.astype(np.float64)
-        if cfg.swap_interactions and self.act_dim < 2:
-            raise ValueError(f"swap_interactions exchanges two action coordinates; {self.env_name}'s action has "
-                             f"{self.act_dim}")
         # latent_types: z is a belief over the partner types, where the partners keep their strategies
         self.types = cfg.latent_types if cfg.latent == "learned" and env.fixed_strategies else 0
         self.latent_size = {"none": 0, "oracle": env.strategy_dim,
@@ -205,7 +202,6 @@ class Agent:
         self._update_credit = 0.0
         self._started = False  # whether the current stream has begun (env reset with the stream's seed)
         self._random_interaction = False  # random_interactions: the interaction under way is played at random
-        self._swap_pair: tuple[int, int] | None = None  # swap_interactions: the coordinates exchanged in this one
         self._candidates: torch.Tensor | None = None  # action_candidates: the mean action's (fixed_candidates)
         self._stream_seed = self.seed  # the seed the current stream's first reset uses
 
@@ -283,37 +279,23 @@ class Agent:
 
     def training_policy(self) -> str:
         """How the agent acts while it learns: ``"random"`` during warmup (and in the interactions that
-        ``random_interactions`` draws), ``"swap"`` in those that ``swap_interactions`` draws, ``"sample"`` otherwise."""
-        if self.interactions_done < self.config.warmup or self._random_interaction:
-            return "random"
-        return "swap" if self._swap_pair is not None else "sample"
+        ``random_interactions`` draws), ``"sample"`` otherwise."""
+        return "random" if self.interactions_done < self.config.warmup or self._random_interaction else "sample"
 
     def act(self, obs: np.ndarray, t: int, z: torch.Tensor, policy: str | None = None,
             prev_reward: float = 0.0) -> np.ndarray:
         """The action at step ``t`` of an interaction with latent ``z``: every action the agent takes comes from here.
 
         ``policy`` is ``"sample"`` (the stochastic policy), ``"mean"`` (its mean action),
-        ``"random"`` (uniform over the action box), ``"swap"`` (the sample with the two coordinates that
-        :meth:`reset` drew exchanged; a pair is drawn here if none was) or ``None`` (:meth:`training_policy`);
+        ``"random"`` (uniform over the action box) or ``None`` (:meth:`training_policy`);
         ``prev_reward``: the reward of step t - 1 of this interaction (0 at t = 0).
         """
         policy = self.training_policy() if policy is None else policy
         if policy == "random":
             return self.rng.uniform(self.action_low, self.action_high)
-        if policy not in ("sample", "mean", "swap"):
-            raise ValueError(f"unknown policy {policy!r}; accepted: sample, mean, random, swap (or a callable)")
-        action = self.predict(obs, t, z, deterministic=(policy == "mean"), prev_reward=prev_reward)
-        if policy == "swap":
-            if self._swap_pair is None:
-                self._swap_pair = self._draw_swap_pair()
-            i, j = self._swap_pair
-            action[[i, j]] = action[[j, i]]
-        return action
-
-    def _draw_swap_pair(self) -> tuple[int, int]:
-        """Two distinct action coordinates, drawn from the agent's stream."""
-        i, j = self.rng.choice(self.act_dim, size=2, replace=False)
-        return int(i), int(j)
+        if policy not in ("sample", "mean"):
+            raise ValueError(f"unknown policy {policy!r}; accepted: sample, mean, random (or a callable)")
+        return self.predict(obs, t, z, deterministic=(policy == "mean"), prev_reward=prev_reward)
 
     def run_interaction(self, env: PartnerEnv, obs: np.ndarray, info: dict, z: torch.Tensor,
                         policy: str | Callable[[np.ndarray, int], np.ndarray] | None = None,
@@ -372,8 +354,7 @@ class Agent:
     def reset(self) -> tuple[np.ndarray, dict]:
         """Start the agent's next interaction: ``env.reset()``, seeded at the first of a stream
         (and, with ``random_interactions``, draw whether it is played at random; with ``random_when_failing``, only
-        after an interaction whose reward fell below the mean of the last ``FAILING_WINDOW``; with ``swap_interactions``,
-        whether it is played with two action coordinates exchanged, and which; with ``fresh_history``,
+        after an interaction whose reward fell below the mean of the last ``FAILING_WINDOW``; with ``fresh_history``,
         whether the buffer's history starts afresh here, and with ``fresh_partner`` the partner too)."""
         cfg = self.config
         p = cfg.random_interactions
@@ -382,10 +363,6 @@ class Agent:
             returns = self.buffer.newest_returns(FAILING_WINDOW)
             draw = len(returns) > 0 and bool(returns[-1] < returns.mean())
         self._random_interaction = draw and self.rng.random() < p
-        self._swap_pair = None
-        if cfg.swap_interactions and self.interactions_done >= cfg.warmup and not self._random_interaction \
-                and self.rng.random() < cfg.swap_interactions:
-            self._swap_pair = self._draw_swap_pair()
         if cfg.fresh_history and self._started and self.interactions_done >= cfg.warmup \
                 and self.rng.random() < cfg.fresh_history:
             self.buffer.start_stream()  # the encoder's history restarts from zeros
@@ -440,11 +417,8 @@ class Agent:
         nets: list[torch.nn.Module] = []
         if actor:
             nets.append(Actor(policy_in, self.act_dim, cfg.hidden, self.action_low, self.action_high))
-        # critic_fourier_inputs="state_action": the policy input's state (its first obs_dim entries) and the action
-        fourier_inputs = None if cfg.critic_fourier_inputs == "all" else \
-            [*range(self.obs_dim), *range(policy_in, policy_in + self.act_dim)]
         return nets + [TwinCritic(policy_in, self.act_dim, cfg.hidden, cfg.critic_layer_norm,
-                                  cfg.critic_fourier_features, cfg.critic_fourier_scale, fourier_inputs)]
+                                  cfg.critic_fourier_features, cfg.critic_fourier_scale)]
 
     @torch.no_grad()
     def reset_networks(self) -> None:

@@ -63,9 +63,6 @@ class AgentConfig:
             unit circle) is a high frequency, which a plain MLP fits late. 0: none (the paper's).
         critic_fourier_scale: the standard deviation of that matrix's entries (radians per unit of input; 3 measured
             best on the Circle Oracle, 10 much worse: docs/recipes.md).
-        critic_fourier_inputs: what those features read: ``"all"`` (the state, t / H, z, the reward fed back and the
-            action) or ``"state_action"`` (the state and the action alone: where the value jumps is where the robot
-            ends, a function of those; z's ten entries would make the phases vary about twice as fast).
         n_step: the critic's targets sum up to n rewards before bootstrapping, never past the end
             of the interaction (there they bootstrap into the next one's start); 1 is SAC's one-step
             target (see :func:`rili.agents.agent.n_step_targets`).
@@ -151,11 +148,6 @@ class AgentConfig:
             actions: a fixed set for the mean action, so that evaluation stays deterministic, fresh ones for each
             sample. Where the reward counts the actions' order (Tower), the actor's gradient steps cannot cross from
             one order to a better one the critic knows, through the worse orders in between. 0: the policy's action.
-        swap_interactions: after warmup, the probability that a training interaction not drawn at random is played
-            with the policy's sampled actions, two of their coordinates (drawn as it starts) exchanged throughout.
-            Where the reward counts only the order of the action's coordinates (Tower's pushes), a tower with two
-            blocks wrong is one exchange from the right one, which the policy's noise never tries; one exchange in
-            six of the pushes fixes it. 0: the policy's action.
         reset_at: interaction counts at which the actor, the critics (and their targets), their optimisers and
             the temperature start afresh from new random weights, keeping the replay buffer and the latent's
             encoder and decoder ("Sample-efficient RL by breaking the replay ratio barrier"): networks that fitted
@@ -189,7 +181,6 @@ class AgentConfig:
     critic_layer_norm: bool = False
     critic_fourier_features: int = 0
     critic_fourier_scale: float = 3.0
-    critic_fourier_inputs: str = "all"
     per_step_decoder: bool = False
     n_step: int = 1
     policy_encoder_tau: float | None = None
@@ -212,7 +203,6 @@ class AgentConfig:
     fresh_history: float = 0.0
     fresh_partner: bool = False
     action_candidates: int = 0
-    swap_interactions: float = 0.0
     reset_at: tuple[int, ...] = ()
     updates_per_step: float = 1.0
     min_updates_per_interaction: float = 0.0
@@ -248,8 +238,6 @@ class AgentConfig:
             (self.critic_fourier_features >= 0,
              f"critic_fourier_features must be >= 0, got {self.critic_fourier_features}"),
             (self.critic_fourier_scale > 0, f"critic_fourier_scale must be positive, got {self.critic_fourier_scale}"),
-            (self.critic_fourier_inputs in ("all", "state_action"),
-             f"critic_fourier_inputs must be one of all, state_action, got {self.critic_fourier_inputs!r}"),
             (self.n_step >= 1, f"n_step must be at least 1, got {self.n_step}"),
             (not (self.refine_latent and self.policy_encoder_tau is not None),
              "refine_latent and policy_encoder_tau do not combine: "
@@ -274,8 +262,6 @@ class AgentConfig:
             (self.action_candidates >= 0, f"action_candidates must be >= 0, got {self.action_candidates}"),
             (0.0 <= self.random_interactions <= 1.0,
              f"random_interactions must lie in [0, 1] (a probability), got {self.random_interactions}"),
-            (0.0 <= self.swap_interactions <= 1.0,
-             f"swap_interactions must lie in [0, 1] (a probability), got {self.swap_interactions}"),
             (0.0 <= self.fresh_history <= 1.0,
              f"fresh_history must lie in [0, 1] (a probability), got {self.fresh_history}"),
             (not (self.fresh_partner and self.fresh_history <= 0),

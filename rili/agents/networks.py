@@ -337,15 +337,13 @@ class TwinCritic(nn.Module):
     ``nn.Linear`` MLPs q1 and q2 would be (the same random draws in the same order).
 
     With ``fourier_features`` F > 0 both members also read sin and cos of ``[x, a] @ B``, B an
-    (in + act, F) matrix of N(0, ``fourier_scale``^2) entries drawn once, after the weights, and kept;
-    with ``fourier_inputs`` (indices into ``[x, a]``) the other rows of B are zero, so the phases read those alone.
+    (in + act, F) matrix of N(0, ``fourier_scale``^2) entries drawn once, after the weights, and kept.
     """
 
     members = 2
 
     def __init__(self, in_dim: int, act_dim: int, hidden: int, layer_norm: bool = False,
-                 fourier_features: int = 0, fourier_scale: float = 3.0,
-                 fourier_inputs: Sequence[int] | None = None) -> None:
+                 fourier_features: int = 0, fourier_scale: float = 3.0) -> None:
         super().__init__()
         self.layer_norm = layer_norm
         width = in_dim + act_dim + 2 * fourier_features
@@ -354,14 +352,8 @@ class TwinCritic(nn.Module):
             nn.Parameter(torch.stack([net[i].weight.detach().t() for net in nets]).contiguous()) for i in range(3))
         self.biases = nn.ParameterList(
             nn.Parameter(torch.stack([net[i].bias.detach() for net in nets]).unsqueeze(1)) for i in range(3))
-        frequencies = None
-        if fourier_features:
-            frequencies = torch.randn(in_dim + act_dim, fourier_features) * fourier_scale
-            if fourier_inputs is not None:
-                read = torch.zeros(in_dim + act_dim, 1)
-                read[list(fourier_inputs)] = 1.0
-                frequencies = frequencies * read
-        self.register_buffer("frequencies", frequencies)
+        self.register_buffer("frequencies", torch.randn(in_dim + act_dim, fourier_features) * fourier_scale
+                             if fourier_features else None)
 
     def forward(self, x: torch.Tensor, a: torch.Tensor, grad_weights: bool = True) -> torch.Tensor:
         """Q of both members for a batch (B, in) of inputs and (B, act) of actions: (2, B).
