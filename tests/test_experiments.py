@@ -413,6 +413,34 @@ def test_learning_curves_end_to_end(smoke_dir):
     assert (smoke_dir / "runs2" / "learning-curves" / "circle-rili-default-s1" / "curve.json").exists()
 
 
+@pytest.mark.slow
+def test_one_methods_curve_runs_are_the_ones_the_experiment_keeps(tmp_path):
+    """benchmarks/curve_runs.py trains one method's seeds as the learning-curve experiment does, into its --runs
+    folder: the experiment run afterwards reports those curves and does not train or evaluate them again."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "curve_runs.py"
+    done = subprocess.run([sys.executable, str(script), "circle", "oracle", "--runs", str(tmp_path / "runs"),
+                           "--budget", "smoke", "--seeds", "2"], check=True, capture_output=True, text=True,
+                          timeout=600)
+    printed = {row["run"]: row["mean_cost"] for row in map(json.loads, done.stdout.strip().splitlines())}
+    assert sorted(printed) == ["circle-oracle-default-s0", "circle-oracle-default-s1"]
+    curves = {name: tmp_path / "runs" / "learning-curves" / name / "curve.json" for name in printed}
+    before = {name: path.stat().st_mtime_ns for name, path in curves.items()}
+    paths = run_experiment("learning-curves", budget="smoke", out=tmp_path / "out", runs=tmp_path / "runs",
+                           envs=["circle"], recipe=["default"], seeds=2)
+    assert {name: path.stat().st_mtime_ns for name, path in curves.items()} == before
+    frame = pd.read_csv(paths["csv"])
+    oracle = frame[frame["method"] == "oracle"].groupby(["seed", "interactions"])["cost"].mean()
+    for seed in (0, 1):
+        for mark, cost in printed[f"circle-oracle-default-s{seed}"].items():
+            assert oracle[(seed, int(mark))] == pytest.approx(cost, abs=0.051)
+    assert set(frame["method"]) == {"oracle", "rili"}  # the experiment trained the rest itself
+
+
 def test_learning_curves_refuse_a_curve_trained_under_another_configuration(tmp_path):
     """A run whose recipe has changed since (Circle's encoder, say) is an error, not its old curve reused."""
     import json
