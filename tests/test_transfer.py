@@ -239,6 +239,10 @@ def test_exploration_schedule(tiny_agent):
     assert all(always.interact()["explored"] for _ in range(5))
     with pytest.raises(ValueError, match="epsilon"):
         Transfer(tiny_agent, tiny_agent.make_env(partner="new"), epsilon=1.5)
+    for option, match in ((dict(arm_epsilon=-0.1), "arm_epsilon must lie in"),
+                          (dict(arm_rate=0.0), "arm_rate must lie in"), (dict(arm_rate=float("nan")), "arm_rate")):
+        with pytest.raises(ValueError, match=match):
+            Transfer(tiny_agent, tiny_agent.make_env(partner="new"), **option)
 
 
 def test_transfer_state_round_trips_everything(tiny_agent):
@@ -274,6 +278,56 @@ def test_transfer_options_live_in_one_config(tiny_agent):
     assert transfer.config == TransferConfig(bank_size=5, epsilon=0.2) and len(transfer.bank) == 5
     with pytest.raises(ValueError, match="unknown RILI-Transfer option.*bank_size"):
         Transfer(tiny_agent, tiny_agent.make_env(partner="new"), bank=transfer.bank, banksize=5)
+
+
+def test_with_the_policy_arm_the_bank_and_the_resumed_policy_play_one_stream_and_both_learn_from_it(tiny_agent):
+    """policy_arm: the bank's rows and a RILI-Resume copy of the policy take turns in one stream with the new partner;
+    every interaction, whichever arm played it, enters both buffers, and the resumed policy trains on them all."""
+    frozen = copy.deepcopy(tiny_agent)
+    transfer = Transfer(frozen, tiny_agent.make_env(partner="new"), seed=4, bank_size=6, policy_arm=True,
+                        arm_epsilon=0.0)
+    records = [transfer.interact() for _ in range(8)]
+    arms = [r["arm"] for r in records]
+    assert arms[:2] == ["bank", "policy"]  # each arm once, then the better one
+    for record in records:
+        assert (record["choice"] >= 0) == (record["arm"] == "bank")
+    resumed = transfer.resumed
+    assert resumed is not frozen and resumed.env is transfer.env
+    assert resumed.buffer.total == transfer.buffer.total == 8
+    np.testing.assert_array_equal(resumed.buffer.rewards[:8], transfer.buffer.rewards[:8])
+    assert transfer.env.interaction_index == 7  # one partner stream, not one per arm
+    assert same(weights(frozen.actor), weights(tiny_agent.actor))  # the bank's policy stays frozen
+    assert not same(weights(resumed.actor), weights(tiny_agent.actor))  # the resumed one learns
+    # The arm of each interaction is the one with the higher discounted mean reward of its plays.
+    rewards = {arm: [r["reward"] for r in records if r["arm"] == arm] for arm in ("bank", "policy")}
+    for arm, value in zip(("bank", "policy"), transfer.arm_values):
+        expected = rewards[arm][0]
+        for reward in rewards[arm][1:]:
+            expected += transfer.config.arm_rate * (reward - expected)
+        assert value == pytest.approx(expected)
+    assert transfer.choose_arm() == int(transfer.arm_values[1] > transfer.arm_values[0])
+
+
+def test_a_transfer_state_with_the_policy_arm_round_trips_the_resumed_policy(tiny_agent):
+    import io
+
+    def make(**options):
+        return Transfer(copy.deepcopy(tiny_agent), tiny_agent.make_env(partner="new"), seed=5, bank_size=6,
+                        **options)
+
+    original = make(policy_arm=True, arm_epsilon=0.5)
+    for _ in range(4):
+        original.interact()
+    blob = io.BytesIO()
+    torch.save(original.state_dict(), blob)
+    restored = make(policy_arm=True)
+    restored.load_state_dict(torch.load(io.BytesIO(blob.getvalue()), weights_only=False))
+    for _ in range(4):
+        a, b = original.interact(), restored.interact()
+        assert (a["arm"], a["choice"], a["reward"]) == (b["arm"], b["choice"], b["reward"])
+    assert same(weights(original.resumed.actor), weights(restored.resumed.actor))
+    with pytest.raises(ValueError, match="policy_arm=True, this one has policy_arm=False"):
+        make().load_state_dict(original.state_dict())
 
 
 @pytest.mark.parametrize("method", ["scratch", "resume"])
@@ -358,8 +412,9 @@ def tiny_run(tmp_path_factory):
 def test_cli_adapt(tiny_run, tmp_path, method, capsys):
     out = tmp_path / method
     argv = ["adapt", str(tiny_run), "--partner", "new", "--method", method, "--interactions", "6", "--seed", "1",
-            "--out", str(out), "--no-progress", "--bank-size", "5"] + (["--repertoire", "20", "--lookahead", "0.5"]
-                                                                     * (method == "transfer"))
+            "--out", str(out), "--no-progress", "--bank-size", "5"]
+    if method == "transfer":
+        argv += ["--repertoire", "20", "--lookahead", "0.5", "--policy-arm", "--arm-epsilon", "0.5"]
     assert main(argv) == 0
     assert "mean reward" in capsys.readouterr().out
     with open(out / "rewards.csv", newline="") as f:
@@ -370,9 +425,14 @@ def test_cli_adapt(tiny_run, tmp_path, method, capsys):
     agent = Agent.load(out)
     if method == "transfer":
         assert (out / "transfer.pt").exists()
-        assert set(rows[0]) == {"interaction", "reward", "choice", "explored"}
-        config = torch.load(out / "transfer.pt", weights_only=False)["config"]
-        assert (config["repertoire"], config["lookahead"]) == (20, 0.5)
+        assert set(rows[0]) == {"interaction", "reward", "arm", "choice", "explored"}
+        assert [r["arm"] for r in rows[:2]] == ["bank", "policy"]  # each arm's first play
+        assert all((int(r["choice"]) >= 0) == (r["arm"] == "bank") for r in rows)
+        state = torch.load(out / "transfer.pt", weights_only=False)
+        config = state["config"]
+        assert (config["repertoire"], config["lookahead"], config["policy_arm"], config["arm_epsilon"]) == \
+            (20, 0.5, True, 0.5)
+        assert state["resumed"]["counters"]["interactions"] == 6
     else:
         assert agent.interactions_done == 6
 

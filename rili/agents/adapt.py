@@ -63,14 +63,15 @@ class AdaptResult:
     def save(self, out: str | os.PathLike) -> Path:
         """Write ``rewards.csv``, ``rewards.png`` and ``checkpoint.pt`` (plus ``transfer.pt``) into ``out``."""
         out = Path(out)
-        columns = ["interaction", "reward"] + (["choice", "explored"] if self.transfer is not None else [])
+        columns = ["interaction", "reward"] + (["arm", "choice", "explored"] if self.transfer is not None else [])
         text = io.StringIO()
         writer = csv.writer(text)
         writer.writerow(columns)
         for i, reward in enumerate(self.rewards):
             row = [i + 1, f"{reward:.6g}"]
             if self.transfer is not None:
-                row += [self.records[i]["choice"], int(self.records[i]["explored"])]
+                record = self.records[i]
+                row += [record["arm"], record["choice"], int(record["explored"])]
             writer.writerow(row)
         atomic_write_text(out / "rewards.csv", text.getvalue())
         plot_rewards(self.rewards, out / "rewards.png",
@@ -131,19 +132,7 @@ def adapt(agent: Agent, partner: str, method: str, interactions: int = 500, seed
         records = transfer.learn(interactions, progress=progress)
         rewards = [r["reward"] for r in records]
     else:
-        config = agent.config.to_dict()
-        # The new partner's interactions are one stream, as RILI-Transfer's and a person's are: a training's fresh
-        # starts (fresh_history, fresh_partner: a training device for the original partners) would restart it.
-        config.update(fresh_history=0.0, fresh_partner=False)
-        if method == "resume":
-            config["warmup"] = 0  # the trained policy acts from the first interaction
-        adapted = Agent(agent.env_name, agent.algorithm, seed=seed, env_kwargs=kwargs, **config)
-        if method == "resume":
-            # The trained networks and optimiser moments (copied: Adam would share the caller's
-            # tensors), with the fresh agent's buffer, counters and random streams.
-            trained, fresh = agent.state_dict(), adapted.state_dict()
-            adapted.load_state_dict({**trained, "modules": copy.deepcopy(trained["modules"]),
-                                     **{key: fresh[key] for key in ("buffer", "counters", "rng", "env_state")}})
+        adapted = new_partner_agent(agent, kwargs, seed, resume=(method == "resume"))
         rewards = []
         adapted.learn(interactions, progress=progress, callback=lambda _agent, row: rewards.append(-row["cost"]))
     result = AdaptResult(method=method, partner=partner, seed=seed, rewards=np.asarray(rewards, dtype=float),
@@ -151,6 +140,25 @@ def adapt(agent: Agent, partner: str, method: str, interactions: int = 500, seed
     if out is not None:
         result.save(out)
     return result
+
+
+def new_partner_agent(agent: Agent, env_kwargs: Mapping[str, Any], seed: int, resume: bool) -> Agent:
+    """RILI-Scratch's agent (``resume=False``: a fresh one of ``agent``'s configuration) or RILI-Resume's (the trained
+    networks and optimiser moments, with a fresh buffer, counters and random streams), playing ``env_kwargs``."""
+    config = agent.config.to_dict()
+    # The new partner's interactions are one stream, as RILI-Transfer's and a person's are: a training's fresh
+    # starts (fresh_history, fresh_partner: a training device for the original partners) would restart it.
+    config.update(fresh_history=0.0, fresh_partner=False)
+    if resume:
+        config["warmup"] = 0  # the trained policy acts from the first interaction
+    adapted = Agent(agent.env_name, agent.algorithm, seed=seed, env_kwargs=dict(env_kwargs), **config)
+    if resume:
+        # The trained networks and optimiser moments (copied: Adam would share the caller's
+        # tensors), with the fresh agent's buffer, counters and random streams.
+        trained, fresh = agent.state_dict(), adapted.state_dict()
+        adapted.load_state_dict({**trained, "modules": copy.deepcopy(trained["modules"]),
+                                 **{key: fresh[key] for key in ("buffer", "counters", "rng", "env_state")}})
+    return adapted
 
 
 def plot_rewards(rewards: np.ndarray, out: str | os.PathLike, title: str = "", window: int = 20) -> Path:

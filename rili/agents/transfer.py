@@ -30,6 +30,12 @@ from 300-interaction RILI agents (3 agents x 5 seeds, mean reward of the first 1
 -947 (sd 174, worst -1109; above RILI-Scratch in 12 of 15 paired runs) without replay, -927
 (sd 41, worst -1018; 15 of 15) with half replay; Scratch -1086.
 
+The policy arm (an option, ``policy_arm``; off is the paper's procedure): the bank alone holds only what the
+original partners were played; where the new partner needs something else (on Robot, ending high to move it on) no
+row does it. With ``policy_arm`` a RILI-Resume copy of the trained agent plays the same stream as a second arm and
+learns from every interaction, the bank's included; a bandit on each arm's discounted mean reward picks who plays
+(:meth:`Transfer.choose_arm`).
+
 Its options live in :class:`TransferConfig`, once: ``rili adapt``, the experiments and the app
 take their defaults from there.
 """
@@ -49,6 +55,7 @@ from rili.agents.buffer import InteractionBuffer, Windows
 from rili.envs.core import InteractionRecord, PartnerEnv
 
 STATE_FORMAT = "rili-transfer-v1"
+ARMS = ("bank", "policy")  # what an interaction executes: a bank row, or (with policy_arm) the resumed policy
 
 
 @dataclass(frozen=True)
@@ -88,6 +95,16 @@ class TransferConfig:
             and end where they influence it. Measured at 200 (docs/results.md, experiment 2): better on Circle
             and Robot, worse on Driving, where the greedy choice sometimes settles on a row that crashes while
             better rows stay untried, so it is not the default.
+        policy_arm: False (the paper's procedure): every interaction executes a bank row. True: a second arm, a
+            RILI-Resume copy of the trained agent (its policy, critics, encoder and decoder keep training on every
+            interaction with the new partner, the bank's rows included, off-policy), and each interaction is played
+            by the arm whose plays earned more of late (``arm_rate``), or with probability ``arm_epsilon`` by either
+            at random. The bank adapts fast where it holds what the new partner needs; the resumed policy finds
+            what the bank lacks (on Robot, the rows that move the new partner on), at RILI-Resume's cost per
+            interaction.
+        arm_epsilon: with ``policy_arm``, the probability of an arm drawn at random instead of the better one.
+        arm_rate: with ``policy_arm``, each arm's value moves this fraction of the way to the reward of each of its
+            plays (a discounted mean: the arms' rewards change as both adapt).
     """
 
     bank_size: int = 40
@@ -99,6 +116,9 @@ class TransferConfig:
     refresh_bank: bool = True
     repertoire: int = 0
     lookahead: float = 0.0
+    policy_arm: bool = False
+    arm_epsilon: float = 0.1
+    arm_rate: float = 0.1
 
     def __post_init__(self) -> None:
         if self.bank_size < 1:
@@ -117,6 +137,10 @@ class TransferConfig:
             raise ValueError(f"repertoire must be >= 0 interactions per partner, got {self.repertoire}")
         if not self.lookahead >= 0.0:  # also rejects NaN
             raise ValueError(f"lookahead must be a weight >= 0, got {self.lookahead}")
+        if not 0.0 <= self.arm_epsilon <= 1.0:
+            raise ValueError(f"arm_epsilon must lie in [0, 1], got {self.arm_epsilon}")
+        if not 0.0 < self.arm_rate <= 1.0:
+            raise ValueError(f"arm_rate must lie in (0, 1], got {self.arm_rate}")
 
     @classmethod
     def make(cls, config: "TransferConfig | None" = None, **options: Any) -> "TransferConfig":
@@ -176,6 +200,28 @@ class Transfer:
         self.buffer = InteractionBuffer(size, agent.horizon, agent.obs_dim, agent.act_dim, env.strategy_dim,
                                         cfg.reward_scale)
         self.interactions_done = 0
+        # policy_arm: a RILI-Resume copy of the trained agent plays the same stream as a second arm, learning from every
+        # interaction (the bank's too, off-policy); a bandit on realised reward picks the arm of each interaction.
+        self.resumed: Agent | None = None
+        self.arm_values = [float("nan"), float("nan")]  # (bank, policy): discounted mean reward of each arm's plays
+        if self.config.policy_arm:
+            from rili.agents.adapt import new_partner_agent  # adapt imports this module
+
+            self.resumed = new_partner_agent(agent, agent.env_kwargs, self.seed, resume=True)
+            self.resumed.env.close()
+            self.resumed.begin(env, seed=self.seed)
+
+    def choose_arm(self) -> int:
+        """0: the bank's row; 1: the resumed policy. An arm not yet played first, then the higher discounted mean
+        reward, or with probability ``arm_epsilon`` either arm at random."""
+        if self.resumed is None:
+            return 0
+        untried = [arm for arm, value in enumerate(self.arm_values) if np.isnan(value)]
+        if untried:
+            return untried[0]
+        if self.rng.random() < self.config.arm_epsilon:
+            return int(self.rng.integers(2))
+        return int(self.arm_values[1] > self.arm_values[0])
 
     def epsilon_at(self, i: int) -> float:
         """Exploration probability at interaction ``i`` (0-based)."""
@@ -255,17 +301,31 @@ class Transfer:
         Returns its ``reward`` (total), ``choice`` (bank row), ``explored``, the ``scores``
         and ``z`` it was chosen with, the executed ``actions``, ``partner`` and ``decoder_loss``.
         """
-        if self.interactions_done == 0:
+        if self.resumed is not None:
+            obs, info = self.resumed.reset()  # seeds the stream at its first, as below
+        elif self.interactions_done == 0:
             obs, info = self.env.reset(seed=self.seed)
-            self.buffer.start_stream()
         else:
             obs, info = self.env.reset()
-        z = self.latent(info)
-        choice, explored, scores = self.choose(z)
-        plan = self.plan(choice)
-        record = self.agent.run_interaction(self.env, obs, info, z, policy=lambda _obs, t: plan[t])
+        if self.interactions_done == 0:
+            self.buffer.start_stream()
+        arm = self.choose_arm()
+        if arm == 0:
+            z = self.latent(info)
+            choice, explored, scores = self.choose(z)
+            plan = self.plan(choice)
+            record = self.agent.run_interaction(self.env, obs, info, z, policy=lambda _obs, t: plan[t])
+        else:
+            z = self.resumed.next_latent(info)
+            record = self.resumed.run_interaction(self.env, obs, info, z)
+            choice, explored, scores = -1, False, torch.full((len(self.bank),), float("nan"))  # -1: no bank row
         decoder_loss = self.observe(record)
-        return {"reward": record.total_reward, "choice": choice, "explored": explored,
+        if self.resumed is not None:
+            self.resumed.observe(record)
+            old = self.arm_values[arm]
+            reward = record.total_reward
+            self.arm_values[arm] = reward if np.isnan(old) else old + self.config.arm_rate * (reward - old)
+        return {"reward": record.total_reward, "arm": ARMS[arm], "choice": choice, "explored": explored,
                 "scores": scores.cpu(), "z": z.cpu(), "actions": record.actions, "partner": record.partner,
                 "decoder_loss": decoder_loss}
 
@@ -306,13 +366,18 @@ class Transfer:
                                  "latent_opt": a.latent_opt.state_dict()},
                 # The partner's state once the stream began (a reset with the seed): its next
                 # reset() continues that stream.
-                "env_state": self.env.get_partner_state() if self.interactions_done else None}
+                "env_state": self.env.get_partner_state() if self.interactions_done else None,
+                "resumed": None if self.resumed is None else self.resumed.state_dict(),
+                "arm_values": list(self.arm_values)}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore :meth:`state_dict` into this Transfer, made for the same agent's model and environment."""
         if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
             raise ValueError(f"not a RILI-Transfer state ({STATE_FORMAT})")
         config = TransferConfig(**state["config"])
+        if config.policy_arm != (self.resumed is not None):
+            raise ValueError(f"the state is of a RILI-Transfer with policy_arm={config.policy_arm}, "
+                             f"this one has policy_arm={self.resumed is not None}")
         if (config.buffer_size or self.agent.config.buffer_size) != self.buffer.capacity:
             self.buffer = InteractionBuffer(config.buffer_size or self.agent.config.buffer_size, self.agent.horizon,
                                             self.agent.obs_dim, self.agent.act_dim, self.env.strategy_dim,
@@ -328,6 +393,9 @@ class Transfer:
         a.latent_opt.load_state_dict(latent["latent_opt"])
         if state["env_state"] is not None:
             self.env.set_partner_state(state["env_state"])
+        if self.resumed is not None:
+            self.resumed.load_state_dict(state["resumed"])  # it plays this Transfer's environment
+        self.arm_values = [float(v) for v in state.get("arm_values", (float("nan"),) * 2)]  # older states: no arms
 
 
 def concat_windows(a: Windows, b: Windows) -> Windows:

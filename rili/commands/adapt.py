@@ -37,6 +37,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--lookahead", type=float, default=defaults.lookahead,
                         help="transfer: weight of the best next row's predicted reward after each row (default "
                              f"{defaults.lookahead:g}; 0: the next interaction's reward alone, the paper's)")
+    parser.add_argument("--policy-arm", action="store_true",
+                        help="transfer: a RILI-Resume copy of the policy as a second arm beside the bank, chosen by "
+                             "realised reward (default off: the bank alone, the paper's)")
+    parser.add_argument("--arm-epsilon", type=float, default=defaults.arm_epsilon,
+                        help=f"transfer with --policy-arm: probability of an arm at random (default "
+                             f"{defaults.arm_epsilon:g})")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -57,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
     options = ({"bank_size": args.bank_size, "epsilon": args.epsilon,
                 "explore_interactions": args.explore_interactions, "replay": args.replay,
                 "latent_updates": args.latent_updates, "repertoire": args.repertoire,
-                "lookahead": args.lookahead}
+                "lookahead": args.lookahead, "policy_arm": args.policy_arm, "arm_epsilon": args.arm_epsilon}
                if args.method == "transfer" else {})
     print(f"adapting {agent.algorithm} on {agent.env_name} to partner {args.partner} by {args.method}: "
           f"{args.interactions} interactions, into {out}")
