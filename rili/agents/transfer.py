@@ -301,8 +301,9 @@ class Transfer:
     def interact(self) -> dict[str, Any]:
         """One interaction with the new partner, then the encoder/decoder updates.
 
-        Returns its ``reward`` (total), ``choice`` (bank row), ``explored``, the ``scores``
-        and ``z`` it was chosen with, the executed ``actions``, ``partner`` and ``decoder_loss``.
+        Returns its ``reward`` (total), ``arm`` (``"bank"``, or with ``policy_arm`` ``"policy"``), ``choice`` (bank row;
+        -1 for the policy), ``explored``, the ``scores`` and ``z`` it was chosen with, the executed ``actions``,
+        ``partner`` and ``decoder_loss``.
         """
         if self.resumed is not None:
             obs, info = self.resumed.reset()  # seeds the stream at its first, as below
