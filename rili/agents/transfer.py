@@ -103,9 +103,9 @@ class TransferConfig:
             what the bank lacks (on Robot, the rows that move the new partner on), at RILI-Resume's cost per
             interaction.
         arm_epsilon: with ``policy_arm``, the probability of an arm drawn at random instead of the better one. Measured
-            (docs/results.md, experiment 2, "The resumed policy as a second arm"): at 0.1 ahead of RILI-Resume on
-            Circle and Driving and level on Robot, where the resumed policy's costly first plays keep it to 5 % of
-            the interactions; at 0.3 far ahead on Robot, behind on Circle.
+            (docs/results.md, experiment 2, "The resumed policy as a second arm"): at 0.1 ahead of RILI-Resume and
+            RILI-Scratch on all three (on Robot over ten runs, within its bimodal spread: the resumed policy's costly
+            first plays keep it to 5 % of the interactions); at 0.3 far ahead on Robot, behind on Circle.
         arm_rate: with ``policy_arm``, each arm's value moves this fraction of the way to the reward of each of its
             plays (a discounted mean: the arms' rewards change as both adapt).
     """
