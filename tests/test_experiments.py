@@ -512,3 +512,45 @@ def test_experiment_trainings_run_as_populations_with_the_costs_of_trainings_alo
     # A rerun finds everything done.
     again, _ = run_trainings(specs, tmp_path / "pop")
     assert all(r["skipped"] for r in again)
+
+
+def test_the_sb3_oracle_benchmark_sees_the_strategy_and_evaluates_as_rili_does():
+    """benchmarks/sb3_oracle.py (Stable-Baselines3 is not needed for this): its wrapper appends t / H and the
+    partner's strategy and chains interactions into one episode, and its evaluation's costs are those of the same
+    actions played in rili's own environment from the evaluation's seed."""
+    import importlib.util
+    from pathlib import Path
+
+    import gymnasium as gym
+
+    import rili
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "sb3_oracle.py"
+    spec = importlib.util.spec_from_file_location("sb3_oracle", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+
+    env = bench.StrategyObservation(gym.make(rili.envs.env_id("circle")), per_episode=2)
+    obs, info = env.reset(seed=3)
+    horizon = env.horizon
+    assert obs.shape == env.observation_space.shape
+    np.testing.assert_allclose(obs[-len(info["strategy"]):], info["strategy"])
+    action = np.full(2, 0.1, dtype=np.float32)
+    ends = []
+    for step in range(2 * horizon):
+        obs, reward, terminated, truncated, info = env.step(action)
+        assert obs[-len(info["strategy"]) - 1] == pytest.approx(env.t / horizon) and not terminated
+        np.testing.assert_allclose(obs[-len(info["strategy"]):], info["strategy"])
+        ends.append(truncated)
+    assert ends == [False] * (2 * horizon - 1) + [True]  # one episode of two interactions
+
+    class Constant:
+        def predict(self, obs, deterministic=True):
+            return action, None
+
+    played = rili.envs.make("circle", partners=["dynamics2"], switch_prob=0.0)
+    costs = []
+    for i in range(3):
+        played.reset(seed=bench.EVAL_SEED) if i == 0 else played.reset()
+        costs.append(-sum(played.step(action)[1] for _ in range(horizon)))
+    assert bench.evaluate(Constant(), "circle", "dynamics2", 3) == pytest.approx(np.mean(costs))
