@@ -210,6 +210,32 @@ def test_on_circle_refreshing_the_bank_changes_nothing(tiny_agent):
     assert runs[0] == runs[1]
 
 
+def test_remembered_rows_are_scored_by_the_reward_they_earned(tiny_agent):
+    """With ``remember_rows`` a row executed with the new partner scores the mean total reward it earned there (scaled
+    as the decoder's predictions are); rows never executed keep the decoder's prediction. Without it, every row does."""
+    agent = copy.deepcopy(tiny_agent)
+    transfer = Transfer(agent, agent.make_env(partner="new"), bank_size=5, epsilon=0.0, seed=4, remember_rows=True,
+                        latent_updates=0)
+    earned: dict[int, list[float]] = {}
+    for _ in range(4):
+        record = transfer.interact()
+        earned.setdefault(record["choice"], []).append(record["reward"] * agent.config.reward_scale)
+    z = transfer.latent({})
+    predicted = transfer.predicted_rewards(z).sum(-1)
+    scores = transfer.scores(z)
+    for row in range(len(transfer.bank)):
+        expected = np.mean(earned[row]) if row in earned else float(predicted[row])
+        assert float(scores[row]) == pytest.approx(expected, rel=1e-5)
+    assert transfer.row_plays.sum() == 4
+    transfer.remember_rows = False
+    assert torch.equal(transfer.scores(z), predicted)
+    # By default it is on where the partners keep their rule (Tower's builders), off where they move (Circle).
+    assert not Transfer(agent, agent.make_env(partner="new"), bank_size=5).remember_rows
+    tower = Agent("tower", "rili", seed=0, **TINY)
+    tower.learn(12, progress=False)
+    assert Transfer(tower, tower.make_env(partner="ends-in"), bank_size=3).remember_rows
+
+
 def test_replay_mixes_the_original_partners_into_each_batch(tiny_agent, monkeypatch):
     agent = copy.deepcopy(tiny_agent)
     transfer = Transfer(agent, agent.make_env(partner="new"), bank_size=5, replay=0.5, latent_updates=2)
@@ -251,7 +277,7 @@ def test_transfer_state_round_trips_everything(tiny_agent):
     import io
 
     original = Transfer(copy.deepcopy(tiny_agent), tiny_agent.make_env(partner="new"), seed=5, bank_size=6,
-                        epsilon=0.5, explore_interactions=8, replay=0.5)
+                        epsilon=0.5, explore_interactions=8, replay=0.5, remember_rows=True)
     for _ in range(3):
         original.interact()
     blob = io.BytesIO()
@@ -259,6 +285,8 @@ def test_transfer_state_round_trips_everything(tiny_agent):
     restored = Transfer(copy.deepcopy(tiny_agent), tiny_agent.make_env(partner="new"), seed=0, bank_size=4)
     restored.load_state_dict(torch.load(io.BytesIO(blob.getvalue()), weights_only=False))
     assert restored.config == original.config and restored.interactions_done == 3
+    assert torch.equal(restored.row_plays, original.row_plays) and torch.equal(restored.row_rewards,
+                                                                                original.row_rewards)
     for _ in range(4):
         a, b = original.interact(), restored.interact()
         assert (a["choice"], a["explored"], a["reward"]) == (b["choice"], b["explored"], b["reward"])

@@ -108,6 +108,15 @@ class TransferConfig:
             first plays keep it to 5 % of the interactions); at 0.3 far ahead on Robot, behind on Circle.
         arm_rate: with ``policy_arm``, each arm's value moves this fraction of the way to the reward of each of its
             plays (a discounted mean: the arms' rewards change as both adapt).
+        remember_rows: False (the paper's procedure): every row is scored by the decoder. True: a row already
+            executed with the new partner is scored by the mean total reward it earned there instead. None (the
+            default): True where the environment's partners keep their rule (``fixed_strategies``: Tower's builders),
+            False elsewhere. Where a partner keeps its rule a row's reward is the same each time it is played (up to
+            the person's slips), and the decoder, a few Equation 1 steps away from the trained builders, ranked one
+            wrong arrangement first however often it failed: in the simulated user study the new builder got the
+            same all-wrong tower about ten times a session (docs/results.md, the user study, session 36). Where the
+            partner moves every interaction (Circle, Driving, Robot) a row's past reward is of another state of the
+            partner.
     """
 
     bank_size: int = 40
@@ -122,6 +131,7 @@ class TransferConfig:
     policy_arm: bool = False
     arm_epsilon: float = 0.1
     arm_rate: float = 0.1
+    remember_rows: bool | None = None
 
     def __post_init__(self) -> None:
         if self.bank_size < 1:
@@ -203,6 +213,11 @@ class Transfer:
         self.buffer = InteractionBuffer(size, agent.horizon, agent.obs_dim, agent.act_dim, env.strategy_dim,
                                         cfg.reward_scale)
         self.interactions_done = 0
+        # remember_rows: per bank row, its executions with the new partner and their summed (scaled) total reward
+        self.remember_rows = (bool(env.fixed_strategies) if self.config.remember_rows is None
+                              else self.config.remember_rows)
+        self.row_plays = torch.zeros(len(self.bank))
+        self.row_rewards = torch.zeros(len(self.bank))
         # policy_arm: a RILI-Resume copy of the trained agent plays the same stream as a second arm, learning from every
         # interaction (the bank's too, off-policy); a bandit on realised reward picks the arm of each interaction.
         self.resumed: Agent | None = None
@@ -248,9 +263,13 @@ class Transfer:
 
     @torch.no_grad()
     def scores(self, z: torch.Tensor) -> torch.Tensor:
-        """Every bank trajectory's score under z, (d,): its predicted total reward, plus with ``lookahead`` that
-        weight times the best row's predicted total under the z it leads to (:meth:`next_latents`)."""
+        """Every bank trajectory's score under z, (d,): its predicted total reward (with ``remember_rows``, for a row
+        already executed, the mean total it earned), plus with ``lookahead`` that weight times the best row's
+        predicted total under the z it leads to (:meth:`next_latents`)."""
         now = self.predicted_rewards(z).sum(-1)
+        if self.remember_rows:
+            played = (self.row_plays > 0).to(now.device)
+            now = torch.where(played, (self.row_rewards / self.row_plays.clamp(min=1)).to(now), now)
         if not self.config.lookahead:
             return now
         inputs = self.bank.inputs.to(now.device)
@@ -278,9 +297,11 @@ class Transfer:
         """Store a finished interaction with the new partner, then take the Equation 1 steps; their mean loss."""
         self.buffer.add(record)
         self.interactions_done += 1
+        actions = torch.as_tensor(np.asarray(record.actions), dtype=self.bank.actions.dtype)
+        executed = (self.bank.actions == actions).flatten(1).all(dim=1)  # the executed rows' actions, open loop
+        self.row_plays += executed
+        self.row_rewards += executed * (record.total_reward * self.buffer.reward_scale)  # scaled, as the decoder's
         if self.config.refresh_bank:
-            actions = torch.as_tensor(np.asarray(record.actions), dtype=self.bank.actions.dtype)
-            executed = (self.bank.actions == actions).flatten(1).all(dim=1)  # the executed rows' actions, open loop
             if executed.any():
                 next_obs = torch.as_tensor(np.asarray(record.next_obs), dtype=self.bank.next_obs.dtype)
                 stored_next, inputs = self.bank.next_obs.clone(), self.bank.inputs.clone()  # a bank may be shared
@@ -372,7 +393,8 @@ class Transfer:
                 # reset() continues that stream.
                 "env_state": self.env.get_partner_state() if self.interactions_done else None,
                 "resumed": None if self.resumed is None else self.resumed.state_dict(),
-                "arm_values": list(self.arm_values)}
+                "arm_values": list(self.arm_values),
+                "row_plays": self.row_plays.clone(), "row_rewards": self.row_rewards.clone()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore :meth:`state_dict` into this Transfer, made for the same agent's model and environment."""
@@ -387,6 +409,8 @@ class Transfer:
                                             self.agent.obs_dim, self.agent.act_dim, self.env.strategy_dim,
                                             self.agent.config.reward_scale)
         self.config, self.seed, self.latent_updates = config, int(state["seed"]), int(state["latent_updates"])
+        self.remember_rows = (bool(self.env.fixed_strategies) if config.remember_rows is None
+                              else config.remember_rows)
         self.bank = TrajectoryBank.from_state_dict(state["bank"])  # the bank it began with, whatever k-means says now
         self.buffer.load_state_dict(state["buffer"])
         self.rng.bit_generator.state = state["rng"]
@@ -400,6 +424,10 @@ class Transfer:
         if self.resumed is not None:
             self.resumed.load_state_dict(state["resumed"])  # it plays this Transfer's environment
         self.arm_values = [float(v) for v in state.get("arm_values", (float("nan"),) * 2)]  # older states: no arms
+        if "row_plays" in state:
+            self.row_plays, self.row_rewards = state["row_plays"].clone(), state["row_rewards"].clone()
+        else:  # an older state: its rows' rewards are in its buffer, not kept apart
+            self.row_plays, self.row_rewards = torch.zeros(len(self.bank)), torch.zeros(len(self.bank))
 
 
 def concat_windows(a: Windows, b: Windows) -> Windows:

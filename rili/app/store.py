@@ -294,8 +294,9 @@ def export_row(*, participant: str, condition: str, dynamics: str, mode: str, se
     seconds = ""
     if shown_at and submitted_at:
         seconds = f"{(datetime.fromisoformat(submitted_at) - datetime.fromisoformat(shown_at)).total_seconds():.3f}"
+    # + 0.0: a tower built right costs -0.0, written "0" as the store's own copy of it is
     row = {"participant": participant, "condition": condition, "dynamics": dynamics, "mode": mode,
-           "session": session, "interaction": int(interaction), "reward": f"{float(reward):g}",
+           "session": session, "interaction": int(interaction), "reward": f"{float(reward) + 0.0:g}",
            "tower": names(tower), "target": names(target),
            **{f"distance_{name}": f"{float(d):.6f}" for name, d in zip(BLOCK_NAMES, distances)},
            "explored": "" if explored is None else int(bool(explored)),

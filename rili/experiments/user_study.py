@@ -119,9 +119,13 @@ class SessionTask:
         return f"session {self.person['id']} {self.condition}"
 
     def __call__(self) -> list[dict[str, Any]]:
+        from rili.agents.transfer import TransferConfig
+
         path = Path(self.out_dir) / "sessions" / f"{self.person['id']}-{self.condition}.json"
+        # The resolved options, defaults included: a session played under other defaults is played again.
+        options = TransferConfig.make(**self.transfer_options).to_dict() if self.condition == "transfer" else {}
         match = {"settings": {"condition": self.condition, "run": self.run_dir, "person": self.person,
-                              "interactions": self.interactions, "options": self.transfer_options},
+                              "interactions": self.interactions, "options": options},
                  "format": "export_row"}  # rows as rili.app.store.export_row writes them
         return reuse_or_compute(path, match, lambda: {"rows": self.play()})["rows"]
 
