@@ -266,7 +266,8 @@ def test_exploration_schedule(tiny_agent):
     with pytest.raises(ValueError, match="epsilon"):
         Transfer(tiny_agent, tiny_agent.make_env(partner="new"), epsilon=1.5)
     for option, match in ((dict(arm_epsilon=-0.1), "arm_epsilon must lie in"),
-                          (dict(arm_rate=0.0), "arm_rate must lie in"), (dict(arm_rate=float("nan")), "arm_rate")):
+                          (dict(arm_rate=0.0), "arm_rate must lie in"), (dict(arm_rate=float("nan")), "arm_rate"),
+                          (dict(remember_rows="yes"), "remember_rows must be")):
         with pytest.raises(ValueError, match=match):
             Transfer(tiny_agent, tiny_agent.make_env(partner="new"), **option)
 

@@ -154,6 +154,9 @@ class TransferConfig:
             raise ValueError(f"arm_epsilon must lie in [0, 1], got {self.arm_epsilon}")
         if not 0.0 < self.arm_rate <= 1.0:
             raise ValueError(f"arm_rate must lie in (0, 1], got {self.arm_rate}")
+        if self.remember_rows not in (None, True, False):
+            raise ValueError(f"remember_rows must be true, false or None (where partners keep their rule), "
+                             f"got {self.remember_rows!r}")
 
     @classmethod
     def make(cls, config: "TransferConfig | None" = None, **options: Any) -> "TransferConfig":
