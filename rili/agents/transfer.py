@@ -116,7 +116,7 @@ class TransferConfig:
             wrong arrangement first however often it failed: in the simulated user study the new builder got the
             same all-wrong tower about ten times a session (docs/results.md, the user study, session 36). Where the
             partner moves every interaction (Circle, Driving, Robot) a row's past reward is of another state of the
-            partner.
+            partner: on experiment 2's new partners it cost (Circle -1 089 against -547, Driving -34.6 against -24.9).
     """
 
     bank_size: int = 40
