@@ -22,9 +22,10 @@ import gymnasium as gym
 import numpy as np
 
 import rili
+from rili.agents.config import AgentConfig
+from rili.experiments.learning_curves import EVAL_SEED
 
-REWARD_SCALE = 0.01  # rili's AgentConfig.reward_scale
-EVAL_SEED = 12345
+REWARD_SCALE = AgentConfig.reward_scale  # rili's agents scale rewards so; the paper's recipe and default alike
 
 
 class StrategyObservation(gym.Wrapper):

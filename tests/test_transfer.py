@@ -2,6 +2,7 @@
 
 import copy
 import csv
+import dataclasses
 import json
 import subprocess
 import sys
@@ -227,7 +228,7 @@ def test_remembered_rows_are_scored_by_the_reward_they_earned(tiny_agent):
         expected = np.mean(earned[row]) if row in earned else float(predicted[row])
         assert float(scores[row]) == pytest.approx(expected, rel=1e-5)
     assert transfer.row_plays.sum() == 4
-    transfer.remember_rows = False
+    transfer.config = dataclasses.replace(transfer.config, remember_rows=False)
     assert torch.equal(transfer.scores(z), predicted)
     # By default it is on where the partners keep their rule (Tower's builders), off where they move (Circle).
     assert not Transfer(agent, agent.make_env(partner="new"), bank_size=5).remember_rows

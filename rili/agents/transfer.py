@@ -217,8 +217,6 @@ class Transfer:
                                         cfg.reward_scale)
         self.interactions_done = 0
         # remember_rows: per bank row, its executions with the new partner and their summed (scaled) total reward
-        self.remember_rows = (bool(env.fixed_strategies) if self.config.remember_rows is None
-                              else self.config.remember_rows)
         self.row_plays = torch.zeros(len(self.bank))
         self.row_rewards = torch.zeros(len(self.bank))
         # policy_arm: a RILI-Resume copy of the trained agent plays the same stream as a second arm, learning from every
@@ -231,6 +229,13 @@ class Transfer:
             self.resumed = new_partner_agent(agent, agent.env_kwargs, self.seed, resume=True)
             self.resumed.env.close()
             self.resumed.begin(env, seed=self.seed)
+
+    @property
+    def remember_rows(self) -> bool:
+        """Whether executed rows score what they earned: the option, or where it is None, whether the partners keep
+        their rule."""
+        option = self.config.remember_rows
+        return bool(self.env.fixed_strategies) if option is None else option
 
     def choose_arm(self) -> int:
         """0: the bank's row; 1: the resumed policy. An arm not yet played first, then the higher discounted mean
@@ -412,8 +417,6 @@ class Transfer:
                                             self.agent.obs_dim, self.agent.act_dim, self.env.strategy_dim,
                                             self.agent.config.reward_scale)
         self.config, self.seed, self.latent_updates = config, int(state["seed"]), int(state["latent_updates"])
-        self.remember_rows = (bool(self.env.fixed_strategies) if config.remember_rows is None
-                              else config.remember_rows)
         self.bank = TrajectoryBank.from_state_dict(state["bank"])  # the bank it began with, whatever k-means says now
         self.buffer.load_state_dict(state["buffer"])
         self.rng.bit_generator.state = state["rng"]
