@@ -1,4 +1,4 @@
-"""The ``rili`` command line: train, evaluate, experiment, render, demo, adapt, app.
+"""The ``rili`` command line: train, evaluate, experiment, render, demo, adapt, app, check.
 
 Each subcommand is a module of :mod:`rili.commands` (``HELP``, ``add_arguments``, ``run``).
 Every command reports bad input as one line ``rili: error: ...`` and exit status 2.
@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from typing import Sequence
 
@@ -26,6 +27,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    # An environment of your own is named by its entry point (mytask:MyEnv): its module imports from the current
+    # directory, as with `python -m`, whatever directory the `rili` script lives in.
+    if "" not in sys.path and os.getcwd() not in sys.path:
+        sys.path.append(os.getcwd())
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

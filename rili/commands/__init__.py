@@ -8,7 +8,7 @@ parser from it.
 
 from __future__ import annotations
 
-COMMANDS = ("train", "evaluate", "experiment", "render", "demo", "adapt", "app")
+COMMANDS = ("train", "evaluate", "experiment", "render", "demo", "adapt", "app", "check")
 
 
 class CLIError(Exception):

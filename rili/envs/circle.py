@@ -102,16 +102,16 @@ class CircleEnv(PartnerEnv):
     def strategy_vector(self, strategy: float) -> np.ndarray:
         return np.array([math.cos(strategy), math.sin(strategy)])
 
-    def _begin_interaction(self) -> np.ndarray:
+    def begin_interaction(self) -> np.ndarray:
         self._position = np.array(self.start, dtype=np.float64)
         return self._position.copy()
 
-    def _advance(self, action: np.ndarray) -> tuple[np.ndarray, float]:
+    def advance(self, action: np.ndarray) -> tuple[np.ndarray, float]:
         self._position = self._position + action
         distance = float(np.linalg.norm(self._position - self.strategy_vector(self._strategy)))
         return self._position.copy(), -100.0 * distance
 
-    def _render_frame(self) -> np.ndarray:
+    def render_frame(self) -> np.ndarray:
         canvas = Canvas(extent=2.2)
         canvas.circle((0.0, 0.0), 1.0, outline=(120, 120, 120))
         canvas.path(self._states[: self._t, :2], start=self.start, color=(40, 160, 70))

@@ -13,6 +13,7 @@ A partner's dynamics is a small rule ``(strategy, interaction, rng) -> next stra
 
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping, Sequence, Union
 
@@ -111,6 +112,28 @@ class PartnerEnv(gym.Env):
     fixed_strategies: bool = False
     default_partners: tuple[str, ...] = ("dynamics1", "dynamics2", "dynamics3")
 
+    def __new__(cls, *args: Any, **kwargs: Any) -> "PartnerEnv":
+        # The arguments it was made with, so that a run trained on an instance can make its environment again
+        # (``init_kwargs``; recorded in run.json and checkpoints).
+        env = super().__new__(cls)
+        env._init_arguments = (args, kwargs)
+        return env
+
+    def init_kwargs(self) -> dict[str, Any]:
+        """The keyword arguments that make this environment again: ``type(env)(**env.init_kwargs())``."""
+        args, kwargs = getattr(self, "_init_arguments", ((), {}))
+        if not args:
+            return dict(kwargs)
+        bound = inspect.signature(type(self)).bind(*args, **kwargs)
+        named = dict(bound.arguments)
+        for name, param in inspect.signature(type(self)).parameters.items():
+            if param.kind is param.VAR_KEYWORD and name in named:
+                named.update(named.pop(name))
+            elif param.kind is param.VAR_POSITIONAL and name in named:
+                raise ValueError(f"{type(self).__name__} was made with positional *{name}; rili can only remake "
+                                 "an environment from keyword arguments")
+        return named
+
     def __init__(
         self,
         partners: PartnerSpec = None,
@@ -136,27 +159,38 @@ class PartnerEnv(gym.Env):
         self.interaction_index = -1
 
     # ------------------------------------------------------------------ hooks
+    # What a new environment writes (docs/your-own-task.md; ``rili.envs.check_partner_env`` tests it). Besides these
+    # methods it sets ``horizon``, ``strategy_dim``, ``observation_space`` and ``action_space`` (1-D Boxes) before
+    # calling ``PartnerEnv.__init__``, and may set the two properties that change what the recipe does:
+    # ``partner_obs`` and ``fixed_strategies`` (above).
     def builtin_partners(self) -> dict[str, Dynamics]:
-        """The partners this environment knows by name (``name -> dynamics``)."""
+        """The partners this environment knows by name: ``{name: dynamics}``, each dynamics a callable
+        ``(strategy, finished Interaction, rng) -> next strategy``. ``default_partners`` must name some of them."""
         raise NotImplementedError
 
     def initial_strategy(self, rng: np.random.Generator) -> Any:
-        """The partner's strategy at the very first interaction."""
+        """The partner's strategy at the very first interaction (drawn with ``rng`` only, so a seed repeats it)."""
         raise NotImplementedError
 
     def strategy_vector(self, strategy: Any) -> np.ndarray:
-        """A fixed-size float vector (``strategy_dim``) describing ``strategy``."""
+        """``strategy`` as a finite float vector of exactly ``strategy_dim`` entries: what the Oracle sees
+        and what evaluation reports (``info["strategy"]``)."""
         raise NotImplementedError
 
-    def _begin_interaction(self) -> np.ndarray:
-        """Put the ego agent at its start for a new interaction; return the observation."""
+    def begin_interaction(self) -> np.ndarray:
+        """Put the ego agent at its start for a new interaction (``self.strategy`` is already the partner's
+        strategy for it); return the first observation, a vector in ``observation_space``."""
         raise NotImplementedError
 
-    def _advance(self, action: np.ndarray) -> tuple[np.ndarray, float]:
-        """Apply one (valid, clipped) action; return the observation and the reward."""
+    def advance(self, action: np.ndarray) -> tuple[np.ndarray, float]:
+        """Apply one action (already checked: the right shape, finite, clipped to ``action_space``) and
+        return ``(observation, reward)``: the observation after it, in ``observation_space``, and a finite
+        float reward of the ego agent. The interaction ends after ``horizon`` calls; the base class counts."""
         raise NotImplementedError
 
-    def _render_frame(self) -> np.ndarray:
+    def render_frame(self) -> np.ndarray:
+        """An ``(height, width, 3)`` uint8 picture of the interaction so far (only for ``render_mode="rgb_array"``;
+        an environment that does not render leaves this out and lists no render modes in ``metadata``)."""
         raise NotImplementedError
 
     def _draw_partner(self, rng: np.random.Generator) -> tuple[str, Dynamics]:
@@ -199,14 +233,14 @@ class PartnerEnv(gym.Env):
         self._states = np.zeros((self.horizon, obs_dim), dtype=np.float64)
         self._actions = np.zeros((self.horizon, act_dim), dtype=np.float64)
         self._rewards = np.zeros(self.horizon, dtype=np.float64)
-        obs = self._begin_interaction()
+        obs = self.begin_interaction()
         return np.asarray(obs, dtype=np.float32), self._info()
 
     def step(self, action):
         if self._t >= self.horizon:
             raise RuntimeError("the interaction is over (or never began): call reset() first")
         action = self._check_action(action)
-        obs, reward = self._advance(action)
+        obs, reward = self.advance(action)
         self._states[self._t] = obs
         self._actions[self._t] = action
         self._rewards[self._t] = reward
@@ -240,7 +274,7 @@ class PartnerEnv(gym.Env):
 
     def render(self):
         if self.render_mode == "rgb_array":
-            return self._render_frame()
+            return self.render_frame()
         return None
 
     # -------------------------------------------------------------- helpers
@@ -262,8 +296,15 @@ class PartnerEnv(gym.Env):
 
     def _resolve_partners(self, partners: PartnerSpec) -> dict[str, Dynamics]:
         builtin = self.builtin_partners()
+        if not isinstance(builtin, Mapping) or not all(callable(rule) for rule in builtin.values()):
+            raise ValueError(f"{type(self).__name__}.builtin_partners() must return a dict name -> dynamics "
+                             f"(callables), got {builtin!r}")
         if partners is None:
             partners = list(self.default_partners)
+            missing = [name for name in partners if name not in builtin]
+            if missing:
+                raise ValueError(f"{type(self).__name__}.default_partners names {', '.join(missing)}, which "
+                                 f"builtin_partners() does not have (it has: {', '.join(builtin) or 'none'})")
         if isinstance(partners, str):
             partners = [partners]
         if isinstance(partners, Mapping):

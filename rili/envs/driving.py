@@ -221,14 +221,14 @@ class DrivingEnv(PartnerEnv):
         vector[strategy - LEFT] = 1.0
         return vector
 
-    def _begin_interaction(self) -> np.ndarray:
+    def begin_interaction(self) -> np.ndarray:
         self._x = 0.0
         self._partner_x = MIDDLE * LANE_WIDTH
         self._crashed = False
         self._obs[:] = (0.0, 0.0, self._partner_x, START_GAP)
         return self._obs
 
-    def _advance(self, action: np.ndarray) -> tuple[np.ndarray, float]:
+    def advance(self, action: np.ndarray) -> tuple[np.ndarray, float]:
         t = self._t + 1  # the step being taken, 1..H
         before = self._x
         x = min(max(before + float(action[0]), -self.x_max), self.x_max)
@@ -252,7 +252,7 @@ class DrivingEnv(PartnerEnv):
         info["collision"] = self._crashed
         return info
 
-    def _render_frame(self) -> np.ndarray:
+    def render_frame(self) -> np.ndarray:
         # The road runs left to right; the driver's left (negative x) is drawn at the top.
         length = EGO_SPEED * HORIZON
         canvas = Canvas(size=640, xlim=(-1.5, length + 1.5), ylim=(-1.9, 2.3), background=_GRASS)

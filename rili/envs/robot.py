@@ -231,7 +231,7 @@ class RobotEnv(PartnerEnv):
     def strategy_vector(self, strategy: int) -> np.ndarray:
         return self.goals[strategy]
 
-    def _begin_interaction(self) -> np.ndarray:
+    def begin_interaction(self) -> np.ndarray:
         if self._client is None:
             raise RuntimeError("this RobotEnv is closed; make a new one")
         goal = self._strategy
@@ -245,7 +245,7 @@ class RobotEnv(PartnerEnv):
         self._target = np.array(HOME)
         return self._measure()
 
-    def _advance(self, action: np.ndarray) -> tuple[np.ndarray, float]:
+    def advance(self, action: np.ndarray) -> tuple[np.ndarray, float]:
         target = self._target
         np.clip(target + action, self._low, self._high, out=target)
         client, robot = self._client, self._robot
@@ -260,7 +260,7 @@ class RobotEnv(PartnerEnv):
         distance = math.sqrt((obs[0] - gx) ** 2 + (obs[1] - gy) ** 2 + (obs[2] - gz) ** 2)
         return obs, -100.0 * distance + self._bonus_now
 
-    def _render_frame(self) -> np.ndarray:
+    def render_frame(self) -> np.ndarray:
         client = self._client
         if client is None:
             raise RuntimeError("this RobotEnv is closed; make a new one")

@@ -203,7 +203,7 @@ class TowerEnv(PartnerEnv):
     def strategy_vector(self, strategy: Any) -> np.ndarray:
         return np.array(strategy, dtype=np.float32)
 
-    def _begin_interaction(self) -> np.ndarray:
+    def begin_interaction(self) -> np.ndarray:
         strategy = self._strategy
         # A kept rule is the same tuple every time: check it once. Anything mutable, every time.
         if type(strategy) is not tuple or strategy is not self._checked:
@@ -217,7 +217,7 @@ class TowerEnv(PartnerEnv):
         self._reward = None
         return np.zeros(self.observation_space.shape[0])
 
-    def _advance(self, action: np.ndarray) -> tuple[np.ndarray, float]:
+    def advance(self, action: np.ndarray) -> tuple[np.ndarray, float]:
         self._distances = action
         tower = build_tower(action.tolist(), self._fill, self.closeness, self.np_random)
         self._tower = tower
@@ -236,7 +236,7 @@ class TowerEnv(PartnerEnv):
         return info
 
     # ------------------------------------------------------------ rendering
-    def _render_frame(self) -> np.ndarray:
+    def render_frame(self) -> np.ndarray:
         # World: the table is [0, 1.2] x [0, 1], robot edge at y = 0, human edge at y = 1;
         # the tower built and the target stand to its right.
         canvas = Canvas(xlim=(-0.05, 2.05), ylim=(-0.2, 1.25), size=420)

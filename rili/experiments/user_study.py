@@ -98,8 +98,8 @@ class StudyTowerEnv(TowerEnv):
         super().__init__(*args, **kwargs)
         self.log: list[tuple[list[float], tuple[int, ...], float]] = []
 
-    def _advance(self, action: np.ndarray) -> tuple[np.ndarray, float]:
-        obs, reward = super()._advance(action)
+    def advance(self, action: np.ndarray) -> tuple[np.ndarray, float]:
+        obs, reward = super().advance(action)
         self.log.append(([float(a) for a in action], tuple(self._tower), float(reward)))
         return obs, reward
 
