@@ -65,7 +65,7 @@ def main() -> None:
     s = w_held.strategy.numpy()
     knn = KNeighborsRegressor(5).fit(z[:500], s[:500])
     mlp = MLPRegressor(hidden_layer_sizes=(128, 128), max_iter=2000, random_state=0).fit(z[:500], s[:500])
-    rewards = w_held.rewards * agent.config.reward_scale
+    rewards = w_held.rewards * agent.reward_scale
     rmse = float(((predicted - rewards) ** 2).mean().sqrt())
     constant = float(((rewards - rewards.mean()) ** 2).mean().sqrt())  # predicting the mean reward
     print(json.dumps({"knn_r2": round(r2_score(s[500:], knn.predict(z[500:])), 4),

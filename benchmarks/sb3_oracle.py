@@ -25,7 +25,7 @@ import rili
 from rili.agents.config import AgentConfig
 from rili.experiments.learning_curves import EVAL_SEED
 
-REWARD_SCALE = AgentConfig.reward_scale  # rili's agents scale rewards so; the paper's recipe and default alike
+REWARD_SCALE = AgentConfig.reward_scale  # rili scales the built-ins' rewards so (paper: fixed; default: derived, the same 0.01)
 
 
 class StrategyObservation(gym.Wrapper):

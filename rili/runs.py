@@ -51,7 +51,7 @@ class RunSpec:
     def name(self) -> str:
         from rili.agents.config import DEFAULT_RECIPE
 
-        return f"{self.env}-{self.algorithm}-{self.config.get('recipe', DEFAULT_RECIPE)}-s{self.seed}"
+        return f"{env_slug(self.env)}-{self.algorithm}-{self.config.get('recipe', DEFAULT_RECIPE)}-s{self.seed}"
 
     def make_agent(self) -> Any:
         """A new, untrained Agent of this training (ValueError for anything invalid)."""
@@ -63,6 +63,11 @@ class RunSpec:
         """What ``run.json`` holds: these fields, with ``config`` resolved to the whole configuration."""
         return plain({**{f.name: getattr(self, f.name) for f in fields(RunSpec)},
                       "config": resolved_config(self.algorithm, self.config, self.env)})
+
+
+def env_slug(env: str) -> str:
+    """A file name for an environment's name: ``circle`` as it is, ``mypkg.tasks:HandoverEnv`` -> ``handoverenv``."""
+    return env.split(":")[-1].split("/")[-1].lower().replace(".", "-")
 
 
 def resolved_config(algorithm: str, config: dict[str, Any], env: str | None = None) -> dict[str, Any]:

@@ -71,7 +71,7 @@ def test_an_agent_of_types_acts_on_its_belief_learns_it_and_keeps_it_through_a_c
     assert agent.latent_size == 5 and isinstance(agent.encoder, TypeBelief)
     assert agent.actor.trunk[0].in_features == agent.obs_dim + 1 + 5 + 1  # state, t / H, belief, reward
     w = agent.buffer.sample(8, agent.config.history, np.random.default_rng(0))
-    loss, z, _ = agent.latent_loss(w.window, w.next_obs, w.actions, w.rewards * agent.config.reward_scale)
+    loss, z, _ = agent.latent_loss(w.window, w.next_obs, w.actions, w.rewards * agent.reward_scale)
     torch.testing.assert_close(loss, agent.encoder.window_nll(w.window))
     torch.testing.assert_close(z.sum(-1), torch.ones(8))
     history = agent.buffer.recent_history(agent.config.history)
@@ -127,7 +127,7 @@ def test_the_belief_learns_which_builder_it_faces_from_random_pushes():
     builders = np.unique(w.strategy.numpy(), axis=0, return_inverse=True)[1].ravel()
     guess = z.argmax(-1).numpy()
     accuracy = sum(np.bincount(builders[guess == c]).max() for c in np.unique(guess)) / len(guess)
-    rewards = w.rewards[:, 0] * agent.config.reward_scale
+    rewards = w.rewards[:, 0] * agent.reward_scale
     error, constant = (predicted - rewards).square().mean().sqrt(), (rewards - rewards.mean()).square().mean().sqrt()
     assert accuracy > 0.5, accuracy
     assert error < constant - 0.05, (float(error), float(constant))
@@ -141,7 +141,7 @@ def test_the_type_heads_can_start_spread_over_the_rewards_seen():
     assert agent.updates_done == 0
     agent.learn(1, progress=False)  # the first updates: spread just before them
     n = agent.buffer.total
-    rewards = agent.buffer.rewards[:n] * agent.config.reward_scale
+    rewards = agent.buffer.rewards[:n] * agent.reward_scale
     # the bias is the spread levels, moved only by the first few Adam steps (lr 1e-3 each)
     levels = torch.linspace(float(rewards.min()), float(rewards.max()), 4)
     assert float(rewards.min()) < float(rewards.max())

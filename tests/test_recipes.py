@@ -130,7 +130,7 @@ def test_transition_inputs_carry_the_previous_reward_and_reset_it_across_the_bou
     agent.learn(TINY["warmup"], progress=False)
     w = agent.buffer.sample(3, 1, agent.rng)
     x, x_next = agent.transition_inputs(w, w.strategy, w.next_strategy)
-    h, scale = agent.horizon, agent.config.reward_scale
+    h, scale = agent.horizon, agent.reward_scale
     x, x_next = x.view(3, h, -1), x_next.view(3, h, -1)
     rewards = w.rewards * scale
     torch.testing.assert_close(x[:, 0, -1], torch.zeros(3))
@@ -305,7 +305,7 @@ def test_the_decoder_can_also_predict_the_partners_next_states(refine):
     assert agent.decoder.predicted == 2 and agent.refines == refine
     agent.learn(TINY["warmup"], progress=False)
     w = agent.buffer.sample(6, agent.config.history, agent.rng)
-    rewards = w.rewards * agent.config.reward_scale
+    rewards = w.rewards * agent.reward_scale
     refine_at = torch.full((6,), 3) if refine else None
     loss, z, _ = agent.latent_loss(w.window, w.next_obs, w.actions, rewards, refine_at)
     xi = agent.decoder_input(w.next_obs, w.actions)
@@ -443,7 +443,7 @@ def test_each_refined_latent_is_trained_on_the_rewards_still_to_come(per_step_de
     assert agent.decoder.per_step == per_step_decoder
     agent.learn(TINY["warmup"] + 1, progress=False)
     w = agent.buffer.sample(5, agent.config.history, agent.rng)
-    scale, h = agent.config.reward_scale, agent.horizon
+    scale, h = agent.reward_scale, agent.horizon
     rewards = w.rewards * scale
     with pytest.raises(ValueError, match="refine_at"):
         agent.latent_loss(w.window, w.next_obs, w.actions, rewards)
@@ -499,7 +499,7 @@ def test_the_latent_dynamics_term_predicts_the_next_latent_from_this_one_and_the
     plain.encoder.load_state_dict(agent.encoder.state_dict())
     plain.decoder.load_state_dict(state)
     w = agent.buffer.sample(6, agent.config.history, agent.rng)
-    rewards, refine_at = w.rewards * agent.config.reward_scale, torch.full((6,), 3)
+    rewards, refine_at = w.rewards * agent.reward_scale, torch.full((6,), 3)
     loss = agent.latent_loss(w.window, w.next_obs, w.actions, rewards, refine_at)[0]
     base = plain.latent_loss(w.window, w.next_obs, w.actions, rewards, refine_at)[0]
     z, z_next = agent.encoder.pair(w.window)

@@ -108,7 +108,7 @@ class Reference:
         cfg, agent, h = self.cfg, self.agent, self.agent.horizon
         w = agent.buffer.sample(cfg.batch_size, cfg.history, self.rng)
         b = cfg.batch_size
-        rewards = w.rewards * cfg.reward_scale
+        rewards = w.rewards * agent.reward_scale
         out = {}
         if cfg.latent == "learned":  # Equation 1
             z = self.encode(w.history)
@@ -152,7 +152,7 @@ class Reference:
         # Equation 2, one transition at a time would read: x_t = (s_t, t/H, z), and after the
         # last step of interaction n the next input is (s_0 of n + 1, 0, z of n + 1).
         # With reward feedback x_t also holds r_{t-1} (0 at t = 0, and at the next interaction's start).
-        seen = w.rewards * cfg.reward_scale
+        seen = w.rewards * agent.reward_scale
         x, x_next = [], []
         for t in range(h):
             fb = [seen[:, t - 1:t] if t else torch.zeros(b, 1)] if cfg.reward_feedback else []

@@ -220,7 +220,7 @@ def test_remembered_rows_are_scored_by_the_reward_they_earned(tiny_agent):
     earned: dict[int, list[float]] = {}
     for _ in range(4):
         record = transfer.interact()
-        earned.setdefault(record["choice"], []).append(record["reward"] * agent.config.reward_scale)
+        earned.setdefault(record["choice"], []).append(record["reward"] * agent.reward_scale)
     z = transfer.latent({})
     predicted = transfer.predicted_rewards(z).sum(-1)
     scores = transfer.scores(z)

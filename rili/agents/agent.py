@@ -25,6 +25,7 @@ from collections import deque
 from pathlib import Path
 from typing import Any, Callable
 
+import gymnasium as gym
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -41,6 +42,27 @@ CHECKPOINT_FORMAT = "rili-checkpoint-v1"
 PROBE_EVERY = 100  # interactions between measurements of the latent probe while training
 BALANCE_POOL = 4  # balanced_types: each batch is drawn from a pool of this many batches' windows
 FAILING_WINDOW = 100  # random_when_failing: the training interactions an interaction's reward is compared with
+# reward_scale=None: the scale until the warm-up's rewards tell it (warm-up acts at random, and the buffer's features
+# are recomputed with the derived scale, so nothing learned depends on it)
+PROVISIONAL_REWARD_SCALE = 1.0
+# ... told after the warm-up, or after this many interactions where the warm-up is longer (or never ends)
+SCALE_INTERACTIONS = 20
+
+
+def derived_reward_scale(rewards: np.ndarray) -> float:
+    """``reward_scale=None``'s scale from the rewards seen in warm-up: the power of 100 that brings their mean
+    absolute value into [0.1, 10) (1 where every reward is 0).
+
+    Powers of 100, not the exact inverse of the mean: the built-in tasks (mean |r| per step from 12 on Driving to
+    520 on Tower under random actions) all keep the 0.01 the recipe was tuned at, and a task whose rewards are
+    100 times larger or smaller gets exactly a 100 times smaller or larger scale, so it learns the same."""
+    mean = float(np.mean(np.abs(np.asarray(rewards, dtype=np.float64))))
+    if not np.isfinite(mean):
+        raise ValueError(f"the rewards seen in warm-up are not finite (mean |r| = {mean})")
+    if mean == 0.0:
+        return 1.0
+    j = math.floor((math.log10(mean) + 1.0) / 2.0)
+    return 1.0 / 100.0 ** j if j >= 0 else 100.0 ** -j
 
 
 def n_step_targets(rewards: torch.Tensor, v_next: torch.Tensor, gamma: float, n: int) -> torch.Tensor:
@@ -67,10 +89,12 @@ class Agent:
     """An ego agent for one environment and one algorithm (``sac``, ``oracle``, ``lili``, ``sili``, ``rili``).
 
     Args:
-        env: short name (``"circle"``) or Gymnasium id of a rili environment.
+        env: a partner environment: an instance of a :class:`~rili.envs.core.PartnerEnv` subclass, or any
+            name :func:`rili.envs.env_id` takes (a built-in's short name ``"circle"`` or id, the Gymnasium id of
+            a registered PartnerEnv, an entry point ``"package.module:Class"``).
         algorithm: a name in :data:`rili.agents.config.ALGORITHMS`.
         seed: seeds the environment's stream, the network initialisation and all sampling.
-        env_kwargs: keyword arguments of the environment (``partners``, ``switch_prob``, ...).
+        env_kwargs: keyword arguments of the environment named (``partners``, ``switch_prob``, ...).
         recipe: a name in :data:`rili.agents.config.RECIPES`: ``"default"`` (if not given) or
             ``"paper"``, the paper's training recipe exactly.
         **overrides: fields of :class:`~rili.agents.config.AgentConfig`.
@@ -83,13 +107,21 @@ class Agent:
         agent.save("runs/circle-rili/checkpoint.pt")
     """
 
-    def __init__(self, env: str = "circle", algorithm: str = "rili", *, seed: int = 0,
+    def __init__(self, env: str | PartnerEnv = "circle", algorithm: str = "rili", *, seed: int = 0,
                  env_kwargs: dict[str, Any] | None = None, recipe: str | None = None, **overrides: Any) -> None:
         self.algorithm = algorithm
         self.env_name = rili.envs.env_id(env)
         self.config: AgentConfig = make_config(algorithm, recipe, self.env_name, **overrides)
-        self.env_kwargs = dict(env_kwargs or {})
-        self.env: PartnerEnv = rili.envs.make(self.env_name, **self.env_kwargs)
+        if isinstance(env, gym.Env):  # an instance: trained as it is, remade from the arguments it was made with
+            if env_kwargs:
+                raise ValueError("give env_kwargs with an environment's name, not with an instance (it has its own)")
+            self.env = env.unwrapped
+            if not isinstance(self.env, PartnerEnv):
+                raise ValueError(f"{type(self.env).__name__} is not a PartnerEnv; accepted: {rili.envs.ACCEPTED}")
+            self.env_kwargs = self.env.init_kwargs()
+        else:
+            self.env_kwargs = dict(env_kwargs or {})
+            self.env = rili.envs.make(self.env_name, **self.env_kwargs)
         self.seed = int(seed)
         cfg = self.config
         if cfg.device.startswith("cuda") and not torch.cuda.is_available():
@@ -126,7 +158,8 @@ class Agent:
             self.actor, self.critic = (net.to(dev) for net in self._sac_networks(policy_in))
             self.critic_target = self._sac_networks(policy_in, actor=False)[0].to(dev)
             self.buffer = InteractionBuffer(cfg.buffer_size, self.horizon, self.obs_dim, self.act_dim,
-                                            env.strategy_dim, cfg.reward_scale)
+                                            env.strategy_dim,
+                                            PROVISIONAL_REWARD_SCALE if cfg.reward_scale is None else cfg.reward_scale)
             self.encoder: Encoder | None = None
             self.decoder: Decoder | None = None
             if self.types:  # the decoder of types predicts rewards only (no partner entries)
@@ -209,7 +242,7 @@ class Agent:
     def _policy_input(self, obs: torch.Tensor, t: int, z: torch.Tensor, prev_reward: float) -> torch.Tensor:
         features = [obs, torch.full((1,), t / self.horizon, device=self.device), z]
         if self.config.reward_feedback:
-            features.append(torch.full((1,), prev_reward * self.config.reward_scale, device=self.device))
+            features.append(torch.full((1,), prev_reward * self.reward_scale, device=self.device))
         return torch.cat(features).unsqueeze(0)
 
     @torch.no_grad()
@@ -400,6 +433,8 @@ class Agent:
         cfg = self.config
         self.buffer.add(record)
         self.interactions_done += 1
+        if cfg.reward_scale is None and self.interactions_done == min(max(cfg.warmup, 1), SCALE_INTERACTIONS):
+            self.set_reward_scale(derived_reward_scale(self.buffer.rewards[:len(self.buffer)].numpy()))
         if self.interactions_done in cfg.reset_at:
             self.reset_networks()
         if self.interactions_done <= cfg.warmup or not self.buffer.can_sample():
@@ -410,6 +445,19 @@ class Agent:
         if n and self.updates_done == 0 and self.types and cfg.latent_type_spread:
             self.spread_type_heads()
         return n
+
+    @property
+    def reward_scale(self) -> float:
+        """What rewards are multiplied by before they enter the losses and the networks' inputs: the config's
+        ``reward_scale``, or where it is None the one derived from the warm-up's rewards (recorded in checkpoints)."""
+        return self.buffer.reward_scale
+
+    def set_reward_scale(self, scale: float) -> None:
+        """Use ``scale`` from now on; the buffer's stored features are recomputed with it."""
+        buffer = self.buffer
+        buffer.reward_scale = float(scale)
+        n = len(buffer)
+        buffer.features[:n] = buffer.interaction_features(buffer.next_obs[:n], buffer.actions[:n], buffer.rewards[:n])
 
     def _sac_networks(self, policy_in: int, actor: bool = True) -> list[torch.nn.Module]:
         """A new actor (if ``actor``) and twin critic on the CPU, drawn from torch's global generator in that order."""
@@ -443,7 +491,7 @@ class Agent:
         """``latent_type_spread``: each type head's output bias at its own level, evenly from the lowest to the
         highest (scaled) reward in the buffer, in place (a population's member writes into its slice)."""
         n = min(self.buffer.total, self.buffer.capacity)
-        rewards = self.buffer.rewards[:n] * self.config.reward_scale
+        rewards = self.buffer.rewards[:n] * self.reward_scale
         levels = torch.linspace(float(rewards.min()), float(rewards.max()), self.types)
         bias = self.decoder.net[-1].bias
         bias.copy_(levels.repeat(bias.numel() // self.types).to(bias.device))  # (H, types) flattened, or (types,)
@@ -586,7 +634,7 @@ class Agent:
         """
         dev = self.device
         latent_loss, z, z_next = self.latent_loss(w.window.to(dev), w.next_obs.to(dev), w.actions.to(dev),
-                                                  w.rewards.to(dev) * self.config.reward_scale,
+                                                  w.rewards.to(dev) * self.reward_scale,
                                                   self.refine_steps(len(w.window)))
         self.latent_opt.zero_grad(set_to_none=True)
         latent_loss.backward()
@@ -640,7 +688,7 @@ class Agent:
             torch.cat([zs[:, 1:], z_next.unsqueeze(1)], dim=1),  # z_{t+1}; after the last step z^{n+1}
         ]
         if self.config.reward_feedback:  # the reward of the step before (0 at an interaction's first step)
-            seen = w.rewards.to(dev) * self.config.reward_scale
+            seen = w.rewards.to(dev) * self.reward_scale
             x.append(F.pad(seen[:, :-1], (1, 0)).unsqueeze(-1))
             x_next.append(torch.cat([seen[:, :-1], torch.zeros(b, 1, device=dev)], dim=1).unsqueeze(-1))
         return torch.cat(x, dim=-1).reshape(b * h, -1), torch.cat(x_next, dim=-1).reshape(b * h, -1)
@@ -673,7 +721,7 @@ class Agent:
         cfg, h, dev = self.config, self.horizon, self.device
         w = self.sample_windows()
         b = cfg.batch_size
-        actions, rewards = w.actions.to(dev), w.rewards.to(dev) * cfg.reward_scale
+        actions, rewards = w.actions.to(dev), w.rewards.to(dev) * self.reward_scale
         stats: dict[str, torch.Tensor] = {}
 
         # 1. The latent strategy of interaction n and of n + 1 (Equation 1 trains E and D).

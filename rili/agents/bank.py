@@ -56,7 +56,7 @@ def repertoire(agent: Agent, interactions: int, seed: int = 0) -> InteractionBuf
     streams = -(-interactions // REPERTOIRE_STREAM)
     partners = list(agent.env.partners)
     played = InteractionBuffer(len(partners) * streams * REPERTOIRE_STREAM, agent.horizon, agent.obs_dim,
-                               agent.act_dim, agent.env.strategy_dim, agent.config.reward_scale)
+                               agent.act_dim, agent.env.strategy_dim, agent.reward_scale)
     for partner in partners:
         env = agent.make_env(partner=partner, switch_prob=0.0)
         for s in range(streams):

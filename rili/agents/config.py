@@ -122,7 +122,10 @@ class AgentConfig:
         latent_type_spread: the type heads start as constant predictions spread evenly over the rewards in the
             buffer when updates begin (their output biases), so that each window first goes to the head nearest its
             reward level and the heads break their symmetry at once. False: every head starts near the same value.
-        reward_scale: rewards are multiplied by this before entering the losses (Circle's are ~ -100).
+        reward_scale: rewards are multiplied by this before entering the losses and the networks' inputs (the
+            built-ins' are tens to hundreds per step). None: derived from the rewards of the warm-up (its first 20
+            interactions at most), the power of 100 that brings their mean absolute value into [0.1, 10)
+            (:func:`~rili.agents.agent.derived_reward_scale`), so that a task's reward unit does not matter.
         warmup: interactions of uniformly random actions before updates start.
         random_interactions: after warmup, the probability that a training interaction is played with uniformly
             random actions all the same (decided as it starts). Where the best action is one of a few orders
@@ -196,7 +199,7 @@ class AgentConfig:
     balanced_types: bool = False
     replay_priority: float = 0.0
     replay_priority_correction: float = 0.4
-    reward_scale: float = 0.01
+    reward_scale: float | None = 0.01
     warmup: int = 20
     random_interactions: float = 0.0
     random_when_failing: bool = False
@@ -257,7 +260,8 @@ class AgentConfig:
              f"replay_priority_correction must lie in [0, 1], got {self.replay_priority_correction}"),
             (not (self.replay_priority > 0 and self.balanced_types),
              "replay_priority and balanced_types are two ways to draw a batch: set one of them"),
-            (self.reward_scale > 0, f"reward_scale must be positive, got {self.reward_scale}"),
+            (self.reward_scale is None or self.reward_scale > 0,
+             f"reward_scale must be positive or None (derived from the warm-up), got {self.reward_scale}"),
             (self.warmup >= 0, f"warmup must be >= 0, got {self.warmup}"),
             (self.action_candidates >= 0, f"action_candidates must be >= 0, got {self.action_candidates}"),
             (0.0 <= self.random_interactions <= 1.0,
@@ -322,6 +326,8 @@ RECIPES: dict[str, dict[str, Any]] = {
         # where partners keep their strategy, a rule among a few (Tower's builders), z is a belief over 8 partner
         # types from the decoder's 8 reward models, which a window cannot key: the GRU's z lets its decoder memorise
         "latent_types": 8,
+        # the rewards' scale from what the warm-up saw, so a task's reward unit does not matter (the built-ins keep 0.01)
+        "reward_scale": None,
     },
 }
 DEFAULT_RECIPE = "default"

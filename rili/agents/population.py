@@ -222,7 +222,10 @@ class Population:
         b, h, s = cfg.batch_size, lead.horizon, len(members)
         sampled = [m.sample_windows() for m in members]
         w = {f: torch.stack([getattr(x, f) for x in sampled]).to(dev) for f in BATCH_FIELDS}
-        rewards = w["rewards"] * cfg.reward_scale
+        # each member's own scale (reward_scale=None derives it from that member's warm-up)
+        scales = [m.reward_scale for m in members]
+        rewards = (w["rewards"] * scales[0] if len(set(scales)) == 1
+                   else w["rewards"] * torch.tensor(scales, device=dev).view(s, 1, 1))
         p = self.params
         stats: dict[str, torch.Tensor] = {}
 

@@ -214,7 +214,7 @@ class Transfer:
         # partners); replayed windows are drawn from the agent's buffer of the original partners.
         size = cfg.buffer_size if self.config.buffer_size is None else self.config.buffer_size
         self.buffer = InteractionBuffer(size, agent.horizon, agent.obs_dim, agent.act_dim, env.strategy_dim,
-                                        cfg.reward_scale)
+                                        agent.reward_scale)
         self.interactions_done = 0
         # remember_rows: per bank row, its executions with the new partner and their summed (scaled) total reward
         self.row_plays = torch.zeros(len(self.bank))
@@ -415,7 +415,7 @@ class Transfer:
         if (config.buffer_size or self.agent.config.buffer_size) != self.buffer.capacity:
             self.buffer = InteractionBuffer(config.buffer_size or self.agent.config.buffer_size, self.agent.horizon,
                                             self.agent.obs_dim, self.agent.act_dim, self.env.strategy_dim,
-                                            self.agent.config.reward_scale)
+                                            self.agent.reward_scale)
         self.config, self.seed, self.latent_updates = config, int(state["seed"]), int(state["latent_updates"])
         self.bank = TrajectoryBank.from_state_dict(state["bank"])  # the bank it began with, whatever k-means says now
         self.buffer.load_state_dict(state["buffer"])

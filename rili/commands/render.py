@@ -11,7 +11,10 @@ HELP = "save a GIF of a few interactions"
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from rili.envs import ENVIRONMENTS
 
-    p.add_argument("env", help=f"one of {', '.join(ENVIRONMENTS)}")
+    p.add_argument("env", nargs="?", help=f"the environment ({', '.join(ENVIRONMENTS)}, a registered Gymnasium id or "
+                                          "an entry point package.module:Class); with --model, the model's")
+    p.add_argument("--env-arg", nargs="+", metavar="KEY=VALUE",
+                   help="keyword arguments of the environment (JSON values; with --model, on top of the model's)")
     p.add_argument("--partner", help="the partner (default: drawn from the env's pool)")
     p.add_argument("--model", metavar="DIR",
                    help="act with a trained agent (a run directory, or pretrained:NAME) instead of random actions")
@@ -21,20 +24,28 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import rili
+    import rili.envs
+    from rili.commands import CLIError
+    from rili.commands.train import env_arguments
     from rili.envs.rendering import record_frames, save_gif
 
-    kwargs: dict[str, Any] = {"render_mode": "rgb_array", "switch_prob": 0.0}
+    extra = env_arguments(args.env_arg)
+    kwargs: dict[str, Any] = {**extra, "render_mode": "rgb_array", "switch_prob": 0.0}
     if args.partner:
         kwargs["partners"] = [args.partner]
     if args.model:
         from rili.agents import Agent
 
         agent = Agent.load(args.model)
-        env = agent.make_env(partner=args.partner, render_mode="rgb_array", switch_prob=0.0)
+        if args.env is not None and rili.envs.env_id(args.env) != agent.env_name:
+            raise CLIError(f"--model {args.model} is a model for {agent.env_name}, not for {args.env}: "
+                           "drop ENV (the model's is used) or give a model of it")
+        env = agent.make_env(partner=args.partner, **{**extra, "render_mode": "rgb_array", "switch_prob": 0.0})
         frames = agent.rollout(env, args.interactions, seed=args.seed, render=True)["frames"]
     else:
-        env = rili.make(args.env, **kwargs)
+        if args.env is None:
+            raise CLIError("render needs ENV (or --model DIR)")
+        env = rili.envs.make(args.env, **kwargs)
         frames = record_frames(env, args.interactions, seed=args.seed)
     path = save_gif(frames, args.out)
     print(f"wrote {path} ({len(frames)} frames)")

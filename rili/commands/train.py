@@ -16,7 +16,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     from rili.agents.config import ALGORITHMS
     from rili.envs import ENVIRONMENTS
 
-    p.add_argument("env", nargs="?", help=f"one of {', '.join(ENVIRONMENTS)}")
+    p.add_argument("env", nargs="?", help=f"the partner environment: {', '.join(ENVIRONMENTS)}, a registered "
+                                          "Gymnasium id, or an entry point package.module:Class of your own")
     p.add_argument("algorithm", nargs="?", help=f"one of {', '.join(ALGORITHMS)}")
     p.add_argument("--interactions", type=int, help="total interactions to train for (default 1000)")
     p.add_argument("--seed", type=int, help="the training seed (default 0)")
@@ -26,6 +27,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--partners", nargs="+", metavar="NAME",
                    help="the partner pool (default: the env's training partners)")
     p.add_argument("--switch-prob", type=float, help="probability of a partner switch after each interaction (0.01)")
+    p.add_argument("--env-arg", nargs="+", metavar="KEY=VALUE",
+                   help="keyword arguments of the environment (JSON values), e.g. --env-arg horizon=8")
     p.add_argument("--device", help="cpu or cuda (default cpu; the same as --set device=...)")
     p.add_argument("--recipe", help="training recipe: default (learns faster) or paper (the paper's exactly); "
                                     "the same as --set recipe=...")
@@ -43,6 +46,17 @@ def parse_value(text: str) -> Any:
         return json.loads(text)
     except json.JSONDecodeError:
         return text
+
+
+def env_arguments(pairs: Sequence[str] | None) -> dict[str, Any]:
+    """``--env-arg KEY=VALUE ...`` as a dict (values parsed as ``--set``'s are)."""
+    out = {}
+    for pair in pairs or []:
+        key, sep, value = pair.partition("=")
+        if not sep or not key.strip().isidentifier():
+            raise CLIError(f"--env-arg takes KEY=VALUE with KEY an argument name, got {pair!r}")
+        out[key.strip()] = parse_value(value)
+    return out
 
 
 def overrides(pairs: Sequence[str] | None) -> dict[str, Any]:
@@ -70,7 +84,11 @@ def agent_config(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
-    kwargs: dict[str, Any] = {}
+    """The environment's keyword arguments: ``--env-arg``, ``--partners`` and ``--switch-prob``."""
+    kwargs: dict[str, Any] = env_arguments(getattr(args, "env_arg", None))
+    for key, flag in (("partners", "--partners"), ("switch_prob", "--switch-prob")):
+        if key in kwargs and getattr(args, key) is not None:
+            raise CLIError(f"--env-arg {key}=... and {flag} both given: give one of them")
     if args.partners:
         kwargs["partners"] = list(args.partners)
     if args.switch_prob is not None:

@@ -58,11 +58,24 @@ def train_specs(budget: Budget, seeds: int, envs: Sequence[str], recipes: Sequen
     # The paper's recipe last: on a budget cut short, the new recipe's curves are the ones done.
     pairs = [("rili", r) for r in recipes if r != "paper"] + [("oracle", oracle_recipe)]
     pairs += [("rili", "paper")] if "paper" in recipes else []
-    return [TrainSpec(env=env, algorithm=algorithm, seed=seed, interactions=budget.curve_interactions[env],
+    return [TrainSpec(env=env, algorithm=algorithm, seed=seed, interactions=curve_interactions(budget, env),
                       env_kwargs={"switch_prob": SWITCH_PROB}, config={**budget.curve_agent, "recipe": recipe},
                       checkpoint_every=budget.checkpoint_every, eval_interactions=budget.curve_eval_interactions,
                       eval_seed=EVAL_SEED)
             for env in envs for algorithm, recipe in pairs for seed in range(seeds)]
+
+
+def curve_interactions(budget: Budget, env: str) -> int:
+    """The budget's training interactions for ``env``: its own entry, or for an environment of your own Circle's."""
+    return budget.curve_interactions.get(env, budget.curve_interactions["circle"])
+
+
+def check_envs(envs: Sequence[str]) -> None:
+    """Raise ValueError for a name that is no environment (a built-in, a registered id or an entry point)."""
+    import rili.envs
+
+    for env in envs:
+        rili.envs.env_id(env)
 
 
 def stored_curve(spec: TrainSpec, run_dir: Path) -> dict[str, Any] | None:
@@ -152,9 +165,7 @@ def training_partners(env: str) -> list[str]:
 def run(budget: Budget, seeds: int, ctx: Context, command: str = "", envs: Sequence[str] = ("circle",),
         recipes: Sequence[str] = ("paper", "default")) -> dict[str, Any]:
     """Train and evaluate at every mark (and the planner), then :func:`report`."""
-    for env in envs:
-        if env not in ENVS:
-            raise ValueError(f"unknown environment {env!r} for learning curves; accepted: {', '.join(ENVS)}")
+    check_envs(envs)
     from rili.experiments.changing_partners import UpperBoundTask
 
     blocks = seed_blocks(train_specs(budget, seeds, envs, recipes), ctx.population_size)
@@ -188,11 +199,12 @@ def report(budget: Budget, seeds: int, ctx: Context, command: str = "", envs: Se
     envs = [env for env in envs if env in set(frame["env"])]
     planner = {env: float(np.mean([np.mean(UpperBoundTask(env, p, budget.planner[env], str(ctx.out))())
                                    for p in training_partners(env)]))
-               if env in PLANNED_ENVS else 0.0 for env in envs}  # Tower: 0, every block in place
+               if env in PLANNED_ENVS else 0.0 for env in envs if env in ENVS}  # Tower: 0, every block in place;
+    # an environment of your own has no planner
     write_csv(frame, ctx.out / f"{NAME}.csv")
     plot(frame, planner, ctx.out / NAME)
     text = (f"# Learning curves (budget `{budget.name}`, {seeds} seed(s), recipes {', '.join(recipes)})\n\n"
-            f"Training interactions: { {e: budget.curve_interactions[e] for e in envs} }; agent overrides: "
+            f"Training interactions: { {e: curve_interactions(budget, e) for e in envs} }; agent overrides: "
             f"`{budget.curve_agent}`; evaluation: mean action, no switching, {budget.curve_eval_interactions} "
             f"interactions per partner.\n\n{summary(frame, planner)}"
             + footer(ctx, command or f"rili experiment {NAME} --budget {budget.name} --seeds {seeds}"))
@@ -232,7 +244,7 @@ def plot(frame: pd.DataFrame, planner: dict[str, float], stem: str | Path) -> li
     """Per environment: the seeds' mean cost over partners against interactions, range shaded."""
     plt = pyplot()
     seeds = per_seed(frame)
-    envs = [e for e in ENVS if e in set(seeds["env"])]
+    envs = list(dict.fromkeys(seeds["env"]))
     fig, axes = plt.subplots(1, len(envs), figsize=(4.8 * len(envs), 3.9), dpi=120, squeeze=False)
     for ax, env in zip(axes[0], envs):
         sub = seeds[seeds["env"] == env]
@@ -241,8 +253,9 @@ def plot(frame: pd.DataFrame, planner: dict[str, float], stem: str | Path) -> li
             label = f"{'RILI' if method == 'rili' else method.capitalize()} ({recipe})"
             ax.plot(stats.index, stats["mean"], marker="o", ms=3, color=f"C{j}", label=label)
             ax.fill_between(stats.index, stats["min"], stats["max"], color=f"C{j}", alpha=0.15)
-        ax.axhline(planner[env], color="black", ls="--", lw=1.2, label="planner (knows the dynamics)")
-        ax.set_title(env.capitalize())
+        if env in planner:
+            ax.axhline(planner[env], color="black", ls="--", lw=1.2, label="planner (knows the dynamics)")
+        ax.set_title(env.capitalize() if env in ENVS else env.split(":")[-1])
         ax.set_xlabel("training interactions")
         ax.set_ylabel("evaluation cost per interaction")
         ax.grid(alpha=0.3)
