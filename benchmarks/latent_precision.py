@@ -7,8 +7,8 @@ fills one buffer with 3 000 interactions (Circle unless ``--env``) of random act
 trains only RILI's encoder and decoder on the first (50 windows per update), and prints every 2 000
 updates the decoder's loss and the held-out linear probe's R^2 (z -> the partner's true position, on
 1 000 windows of the second buffer; on Tower, the builder's fill order); at the end the k-NN and MLP probes' R^2 and the
-decoder's held-out reward error (and a constant prediction's, the mean reward, for scale). docs/recipes.md ("The latent,
-measured offline") reports the figures of an earlier form of it (the same buffers, updates and probes).
+decoder's held-out reward error (and a constant prediction's, the mean reward, for scale). docs/recipes.md (the latent
+learned step by step) quotes its held-out reward error.
 """
 
 from __future__ import annotations
