@@ -22,7 +22,8 @@ from rili.cli import build_parser
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = sorted([ROOT / "README.md", *(ROOT / "docs").glob("*.md")])
-LINKED = DOCS + [ROOT / "rili" / "models" / "README.md", ROOT / "benchmarks" / "README.md"]
+LINKED = DOCS + [ROOT / "CHANGELOG.md", ROOT / "rili" / "models" / "README.md", ROOT / "rili" / "models" / "tower" / "README.md",
+                 ROOT / "benchmarks" / "README.md"]
 
 # What a placeholder in a shown command stands for when it is parsed.
 PLACEHOLDERS = {
