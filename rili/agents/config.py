@@ -18,6 +18,9 @@ Circle).
 from __future__ import annotations
 
 import dataclasses
+import math
+import types
+import typing
 from dataclasses import dataclass
 from typing import Any
 
@@ -212,6 +215,7 @@ class AgentConfig:
 
     def validate(self) -> "AgentConfig":
         """Raise ``ValueError`` naming any impossible value; return self."""
+        enforce_field_types(self)
         if isinstance(self.reset_at, (int, float)):  # --set reset_at=1500: one reset
             self.reset_at = (self.reset_at,)
         if not isinstance(self.reset_at, (list, tuple)) or not all(
@@ -281,6 +285,92 @@ class AgentConfig:
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
+
+
+def enforce_field_types(obj: Any, infinite_ok: frozenset[str] = frozenset()) -> None:
+    """Make every field of the dataclass instance ``obj`` hold the type its annotation declares, in place
+    (a frozen one too), or raise ``ValueError`` naming the field, the value and what it accepts.
+
+    Values come from JSON (``--set``, ``run.json``), so a few conversions are made: an ``int`` field takes
+    a float with no fraction (``2.0`` -> 2, not 2.5); a ``float`` field takes an int and must be finite
+    (unless named in ``infinite_ok``); a ``tuple[X, ...]`` field takes a list (or one X: a tuple of one).
+    ``bool`` is never an int here, nor an int a bool. ``X | None`` takes None; ``Any`` takes anything.
+    """
+    hints = typing.get_type_hints(type(obj))
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        converted = _as_type(value, hints[f.name], f.name, f.name in infinite_ok)
+        if converted is not value:
+            object.__setattr__(obj, f.name, converted)  # frozen dataclasses too: this is their construction
+
+
+def _describe(annotation: Any) -> str:
+    """What a value of ``annotation`` is, in words for an error message."""
+    origin, args = typing.get_origin(annotation), typing.get_args(annotation)
+    if origin in (typing.Union, types.UnionType):
+        return " or ".join("null" if a is type(None) else _describe(a) for a in args)
+    if origin is tuple:
+        return f"a list of {_describe(args[0])}s" if args else "a list"
+    if origin is dict:
+        return "a mapping"
+    return {bool: "true or false", int: "an integer", float: "a finite number", str: "a string"}.get(
+        annotation, getattr(annotation, "__name__", str(annotation)))
+
+
+def _as_type(value: Any, annotation: Any, name: str, infinite_ok: bool = False) -> Any:
+    """``value`` as ``annotation`` (see :func:`enforce_field_types`); ValueError naming ``name`` otherwise."""
+    if annotation is Any:
+        return value
+    bad = ValueError(f"{name} must be {_describe(annotation)}, got {value!r}")
+    origin, args = typing.get_origin(annotation), typing.get_args(annotation)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        for arg in args:
+            if arg is not type(None):
+                try:
+                    return _as_type(value, arg, name, infinite_ok)
+                except ValueError:
+                    pass
+        raise bad
+    if origin is tuple:
+        items = value if isinstance(value, (list, tuple)) else [value]
+        element = args[0] if args else Any
+        try:
+            converted = tuple(_as_type(v, element, name, infinite_ok) for v in items)
+        except ValueError:
+            raise bad from None
+        return value if isinstance(value, tuple) and converted == value else converted
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise bad
+        key_type, value_type = args if args else (Any, Any)
+        converted = {_as_type(k, key_type, name): _as_type(v, value_type, f"{name}[{k!r}]", infinite_ok)
+                     for k, v in value.items()}
+        return value if all(converted[k] is value[k] for k in value) else converted
+    if annotation is bool:
+        if isinstance(value, bool):
+            return value
+        raise bad
+    if annotation is int:
+        if isinstance(value, bool):
+            raise bad
+        if isinstance(value, int):
+            return value
+        if isinstance(value, float) and math.isfinite(value) and value.is_integer():
+            return int(value)
+        raise bad
+    if annotation is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise bad
+        if not (infinite_ok or math.isfinite(value)):
+            raise bad
+        return float(value)
+    if isinstance(annotation, type):
+        if isinstance(value, annotation):
+            return value
+        raise bad
+    return value  # an annotation this function does not know is left to the class's own checks
 
 
 # The algorithms: overrides of AgentConfig's defaults.

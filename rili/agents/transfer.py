@@ -51,6 +51,7 @@ import torch
 
 from rili.agents.agent import Agent
 from rili.agents.bank import TrajectoryBank, agent_bank
+from rili.agents.config import enforce_field_types
 from rili.agents.buffer import InteractionBuffer, Windows
 from rili.envs.core import InteractionRecord, PartnerEnv
 
@@ -134,6 +135,7 @@ class TransferConfig:
     remember_rows: bool | None = None
 
     def __post_init__(self) -> None:
+        enforce_field_types(self)
         if self.bank_size < 1:
             raise ValueError(f"bank size must be at least 1, got {self.bank_size}")
         if not 0.0 <= self.epsilon <= 1.0:

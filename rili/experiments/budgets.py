@@ -11,6 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from rili.agents.config import enforce_field_types
+
 
 @dataclass(frozen=True)
 class PlannerSettings:
@@ -37,6 +39,9 @@ class PlannerSettings:
     lookahead: int = 2
     interactions: int = 50
     segments: int | None = None
+
+    def __post_init__(self) -> None:
+        enforce_field_types(self)
 
 
 @dataclass(frozen=True)
@@ -82,6 +87,9 @@ class Budget:
     curve_agent: dict[str, Any] = field(default_factory=lambda: {"threads": 1})
     curve_marks: int = 6
     curve_eval_interactions: int = 190
+
+    def __post_init__(self) -> None:
+        enforce_field_types(self)
 
 
 def _planners(circle: int, driving: int, robot: int) -> dict[str, PlannerSettings]:
