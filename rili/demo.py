@@ -4,14 +4,51 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import Any
 
+import numpy as np
+
+import rili
 from rili.agents import Agent
 from rili.envs.rendering import save_gif
 from rili.plots import plot_training, read_costs
 
-# Mean cost per interaction of an agent that never moves, on Dynamics 1-3 (measured beside the
-# authors' implementation: docs/results.md, "The authors' implementation, measured here").
-STAND_STILL_COST = 1064
+EVAL_INTERACTIONS = 50  # per partner, in the demo's evaluation
+EVAL_SEED = 12345  # Agent.evaluate's default seed, which the demo's evaluation uses
+
+
+def stand_still_costs(env: str = "circle", interactions: int = EVAL_INTERACTIONS, seed: int = EVAL_SEED,
+                      **env_kwargs: Any) -> dict[str, float]:
+    """Mean cost per interaction of an agent that never moves (zero actions at every step), against each
+    partner of ``env``'s pool, played as :meth:`~rili.agents.Agent.evaluate` plays a trained agent: one
+    partner at a time, no switching, ``interactions`` interactions from ``reset(seed=seed)`` on."""
+    if interactions < 1:
+        raise ValueError(f"interactions must be >= 1, got {interactions}")
+    pool = rili.make(env, **env_kwargs).partners
+    costs = {}
+    for name, dynamics in pool.items():
+        partner_env = rili.make(env, **{**env_kwargs, "partners": {name: dynamics}, "switch_prob": 0.0})
+        zero = np.zeros(partner_env.action_space.shape, dtype=partner_env.action_space.dtype)
+        played = []
+        partner_env.reset(seed=seed)
+        for i in range(interactions):
+            if i:
+                partner_env.reset()
+            total = 0.0
+            for _ in range(partner_env.horizon):
+                total += float(partner_env.step(zero)[1])
+            played.append(-total)
+        partner_env.close()
+        costs[name] = float(np.mean(played))
+    return costs
+
+
+def stand_still_cost(env: str = "circle", interactions: int = EVAL_INTERACTIONS, seed: int = EVAL_SEED,
+                     **env_kwargs: Any) -> float:
+    """The mean over the partners of :func:`stand_still_costs`: the cost a learned policy must beat."""
+    costs = stand_still_costs(env, interactions, seed, **env_kwargs)
+    return float(np.mean(list(costs.values())))
+
 # Enough for the default recipe's cost to fall by three quarters (docs/recipes.md): about 1 100 s of training on one
 # thread (session 13, AMD EPYC, beside another training); evaluation 156 / 226 / 332 (session 25) against the
 # never-moving 1 064.
@@ -23,6 +60,8 @@ def run_demo(out: str | Path = "demo", interactions: int = DEFAULT_INTERACTIONS,
     """Train RILI (the default recipe) on Circle with Dynamics 1-3 (switching with probability 0.01) for
     ``interactions``, then write ``training.png`` (cost against interaction), ``rili-circle.gif`` (the learned behaviour
     with each partner) and ``evaluation.txt``. A rerun resumes the run in ``out/run``."""
+    if interactions < 1:
+        raise ValueError(f"--interactions must be at least 1, got {interactions}")
     out = Path(out)
     run_dir = out / "run"
     started = time.perf_counter()
@@ -33,11 +72,12 @@ def run_demo(out: str | Path = "demo", interactions: int = DEFAULT_INTERACTIONS,
     agent.learn(max(0, interactions - agent.interactions_done), progress=progress, log_dir=run_dir,
                 checkpoint_every=100)
     train_seconds = time.perf_counter() - started
+    never_moving = stand_still_cost(interactions=EVAL_INTERACTIONS, seed=EVAL_SEED, **agent.env_kwargs)
 
     curve = plot_training({"RILI": read_costs(run_dir / "progress.csv")}, out / "training.png",
                           title=f"RILI ({agent.config.recipe} recipe) on Circle, Dynamics 1-3 switching (p = 0.01)",
-                          reference={"never moving": STAND_STILL_COST})
-    results = agent.evaluate(interactions=50)
+                          reference={"never moving": never_moving})
+    results = agent.evaluate(interactions=EVAL_INTERACTIONS, seed=EVAL_SEED)
     frames = []
     for partner in agent.env.partners:
         env = agent.make_env(partner=partner, render_mode="rgb_array", switch_prob=0.0)
@@ -48,7 +88,7 @@ def run_demo(out: str | Path = "demo", interactions: int = DEFAULT_INTERACTIONS,
     lines = [f"RILI on Circle after {agent.interactions_done} interactions ({train_seconds:.0f} s of training)",
              "mean cost per interaction (mean action, no switching, 50 interactions each):"]
     lines += [f"  {name:<10} {r['mean_cost']:7.1f} +- {r['sem']:.1f}" for name, r in results.items()]
-    lines.append(f"  (an agent that never moves costs about {STAND_STILL_COST})")
+    lines.append(f"  (an agent that never moves costs {never_moving:.0f}, measured the same way)")
     text = "\n".join(lines)
     (out / "evaluation.txt").write_text(text + "\n")
     print(text)

@@ -47,6 +47,16 @@ class RunSpec:
     config: dict[str, Any] = field(default_factory=dict)
     checkpoint_every: int = 100
 
+    def __post_init__(self) -> None:
+        """Refuse, before anything is written, what no training can be (ValueError naming the field)."""
+        from rili.agents.config import enforce_field_types
+
+        enforce_field_types(self)
+        if self.interactions < 1:
+            raise ValueError(f"interactions must be at least 1, got {self.interactions}")
+        if self.checkpoint_every < 1:
+            raise ValueError(f"checkpoint_every must be at least 1 interaction, got {self.checkpoint_every}")
+
     @property
     def name(self) -> str:
         from rili.agents.config import DEFAULT_RECIPE

@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from rili.cli import main
+from rili.demo import stand_still_cost
 
 TINY = ["--set", "hidden=32", "encoder_hidden=16", "decoder_hidden=16", "batch_size=8", "warmup=3"]
 
@@ -187,9 +188,6 @@ def test_pretrained_models_load_everywhere_a_run_does(tmp_path, capsys, monkeypa
     assert code == 2 and "no pretrained model 'chess'; available: circle" in err
 
 
-# What an agent that never moves costs per interaction (mean over the training partners; Circle: docs/results.md;
-# Driving and Robot: 30 interactions of zero actions per partner, seed 1).
-STAND_STILL_COST = {"circle": 1064, "driving": 78, "robot": 305}
 
 
 @pytest.mark.parametrize("name", ["circle", "driving", "robot"])
@@ -199,6 +197,8 @@ def test_the_shipped_models_have_learned(capsys, name):
     code, stdout, _ = run(capsys, "evaluate", f"pretrained:{name}", "--interactions", "30", "--json")
     report = json.loads(stdout)
     assert code == 0 and report["algorithm"] == "rili" and report["interactions_trained"] == 3000
-    assert report["average_cost"] < 0.6 * STAND_STILL_COST[name]
+    # What an agent that never moves costs there, played as `rili evaluate` plays (30 interactions per partner,
+    # its seed 12345): Circle about 1 065, Driving 76, Robot 238.
+    assert report["average_cost"] < 0.6 * stand_still_cost(name, interactions=30, seed=12345)
 
 

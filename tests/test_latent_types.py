@@ -110,26 +110,45 @@ def test_impossible_values_are_clear_errors_and_types_apply_only_where_partners_
 
 def test_the_belief_learns_which_builder_it_faces_from_random_pushes():
     # Offline: a buffer of random pushes; only the decoder of types learns. The belief after 4
-    # interactions, mapped to builders by majority, must beat chance (0.25) clearly, and its predicted
-    # reward of the next interaction must beat the mean reward (where the GRU encoder's decoder
-    # memorises its windows and does worse than that constant: docs/recipes.md).
+    # interactions, mapped to builders by majority, must beat what the same belief scores before it
+    # learned, and its predicted reward of the next interaction must beat the mean reward (where the
+    # GRU encoder's decoder memorises its windows and does worse than that constant: docs/recipes.md).
     def filled(seed):
         agent = Agent("tower", "rili", seed=seed, latent_types=8, warmup=10**9, buffer_size=2000, threads=1)
         return agent.learn(1500, progress=False)
 
     agent, held = filled(0), filled(1).buffer
+    w = held.sample(1000, 4, np.random.default_rng(1))
+    builders = np.unique(w.strategy.numpy(), axis=0, return_inverse=True)[1].ravel()
+
+    def guesses() -> np.ndarray:
+        with torch.no_grad():
+            return agent.encoder(w.history).argmax(-1).numpy()
+
+    def accuracy(guess: np.ndarray) -> float:
+        """The share of the held-out windows whose builder is the majority one of their guessed type."""
+        return sum(np.bincount(builders[guess == c]).max() for c in np.unique(guess)) / len(guess)
+
+    # What a belief that knows nothing scores: before learning (its types carry no builder: about the majority
+    # builder's share, 0.446 here), and the learned guesses shuffled over the windows (the same number of types,
+    # of the same sizes, by chance alone: each type's majority is then a little above the overall one).
+    untrained = accuracy(guesses())
     for _ in range(1500):
         agent.latent_update(agent.buffer.sample(50, 4, agent.rng))
-    w = held.sample(1000, 4, np.random.default_rng(1))
+    guess = guesses()
+    trained = accuracy(guess)
+    shuffles = np.random.default_rng(2)
+    by_chance = max(accuracy(shuffles.permutation(guess)) for _ in range(50))
+    print("accuracy: trained", trained, "untrained", untrained, "shuffled, the best of 50", by_chance)
     with torch.no_grad():
         z = agent.encoder(w.history)
         predicted = agent.decoder(agent.decoder_input(w.next_obs, w.actions), z)[:, 0]
-    builders = np.unique(w.strategy.numpy(), axis=0, return_inverse=True)[1].ravel()
-    guess = z.argmax(-1).numpy()
-    accuracy = sum(np.bincount(builders[guess == c]).max() for c in np.unique(guess)) / len(guess)
     rewards = w.rewards[:, 0] * agent.config.reward_scale
     error, constant = (predicted - rewards).square().mean().sqrt(), (rewards - rewards.mean()).square().mean().sqrt()
-    assert accuracy > 0.5, accuracy
+    # Measured on 2026-12-24: trained 0.586, untrained 0.446, the best of 50 shuffles 0.447. The bar is halfway from
+    # chance to what learning gave (0.07 above chance): 70 times the chance spread above the floor (0.001), yet
+    # room for another platform's arithmetic to learn a little less.
+    assert trained > max(untrained, by_chance) + 0.07, (trained, untrained, by_chance)
     assert error < constant - 0.05, (float(error), float(constant))
     with torch.no_grad():
         assert math.isfinite(float(agent.encoder.window_nll(w.window)))

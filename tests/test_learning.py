@@ -8,14 +8,15 @@ import numpy as np
 import pytest
 
 from rili.agents import Agent
+from rili.demo import stand_still_cost
 
 # slow; and its tests share one training (paper_rili), so one xdist worker runs them
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("paper_rili")]
 
 SMALL = dict(hidden=64, threads=1)
-# Mean cost per interaction of an agent that never moves, on Dynamics 1-3 (docs/results.md,
-# "The authors' implementation, measured here").
-STAND_STILL_COST = 1064
+# Mean cost per interaction of an agent that never moves, on Dynamics 1-3, measured as `evaluate` below
+# plays (60 interactions per partner, seed 999): about 1 061.
+STAND_STILL_COST = stand_still_cost("circle", interactions=60, seed=999)
 
 
 def train(algorithm: str, interactions: int, seed: int = 0, recipe: str = "paper") -> tuple[Agent, list[float]]:

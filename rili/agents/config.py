@@ -310,7 +310,8 @@ def _describe(annotation: Any) -> str:
     if origin in (typing.Union, types.UnionType):
         return " or ".join("null" if a is type(None) else _describe(a) for a in args)
     if origin is tuple:
-        return f"a list of {_describe(args[0])}s" if args else "a list"
+        plural = {bool: "true or false values", int: "integers", float: "finite numbers", str: "strings"}
+        return f"a list of {plural.get(args[0], _describe(args[0]))}" if args else "a list"
     if origin is dict:
         return "a mapping"
     return {bool: "true or false", int: "an integer", float: "a finite number", str: "a string"}.get(

@@ -8,8 +8,16 @@ parser from it.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 COMMANDS = ("train", "evaluate", "experiment", "render", "demo", "adapt", "app")
 
 
 class CLIError(Exception):
     """A problem with the user's input, reported without a stack trace."""
+
+
+def check_folder(path: str | Path | None, option: str = "--out") -> None:
+    """Refuse ``path`` for ``option`` if it names an existing file (a folder is to be written there)."""
+    if path is not None and Path(path).exists() and not Path(path).is_dir():
+        raise CLIError(f"{option} {path} is an existing file; accepted: a folder (new, or one this command wrote)")

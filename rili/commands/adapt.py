@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
+
+from rili.commands import CLIError, check_folder
 
 HELP = "adapt a trained run to a new partner (RILI-Transfer, -Scratch, -Resume)"
 
@@ -44,14 +47,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"transfer with --policy-arm: probability of an arm at random (default "
                              f"{defaults.arm_epsilon:g})")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    # The transfer options default to None here, so that one given with another method is seen and refused;
+    # Transfer fills in TransferConfig's defaults for those not given.
+    parser.set_defaults(**{f.name: None for f in dataclasses.fields(TransferConfig)})
 
 
 def run(args: argparse.Namespace) -> int:
     from rili.agents import Agent
     from rili.agents.adapt import METHODS, adapt
+    from rili.agents.transfer import TransferConfig
 
     if args.method not in METHODS:
         raise ValueError(f"unknown method {args.method!r}; accepted: {', '.join(METHODS)}")
+    if args.interactions < 1:
+        raise CLIError(f"--interactions must be at least 1, got {args.interactions}")
+    options = {f.name: getattr(args, f.name) for f in dataclasses.fields(TransferConfig)
+               if getattr(args, f.name, None) is not None}
+    if options and args.method != "transfer":
+        given = ", ".join("--" + name.replace("_", "-") for name in options)
+        raise CLIError(f"{given}: for --method transfer only, not {args.method}; drop "
+                       f"{'it' if len(options) == 1 else 'them'}")
+    TransferConfig.make(**options)  # refused here, before the agent loads, if out of range
     from rili.pretrained import PREFIX
 
     agent = Agent.load(args.run)
@@ -60,11 +76,7 @@ def run(args: argparse.Namespace) -> int:
     if args.run.startswith(PREFIX):  # a shipped model: its adaptations go to ./runs, not into the package
         run_dir = Path("runs") / f"pretrained-{args.run[len(PREFIX):]}"
     out = Path(args.out) if args.out else run_dir / f"adapt-{args.partner}-{args.method}-s{args.seed}"
-    options = ({"bank_size": args.bank_size, "epsilon": args.epsilon,
-                "explore_interactions": args.explore_interactions, "replay": args.replay,
-                "latent_updates": args.latent_updates, "repertoire": args.repertoire,
-                "lookahead": args.lookahead, "policy_arm": args.policy_arm, "arm_epsilon": args.arm_epsilon}
-               if args.method == "transfer" else {})
+    check_folder(out)
     print(f"adapting {agent.algorithm} on {agent.env_name} to partner {args.partner} by {args.method}: "
           f"{args.interactions} interactions, into {out}")
     result = adapt(agent, args.partner, args.method, interactions=args.interactions, seed=args.seed, out=out,

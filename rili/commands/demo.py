@@ -20,7 +20,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from rili.commands import check_folder
     from rili.demo import run_demo
+
+    check_folder(args.out)
 
     run_demo(out=Path(args.out), interactions=args.interactions, seed=args.seed, progress=not args.no_progress)
     return 0

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from rili.commands import CLIError
+
 HELP = "save a GIF of a few interactions"
 
 
@@ -24,13 +26,20 @@ def run(args: argparse.Namespace) -> int:
     import rili
     from rili.envs.rendering import record_frames, save_gif
 
+    if args.interactions < 1:
+        raise CLIError(f"--interactions must be at least 1, got {args.interactions}")
     kwargs: dict[str, Any] = {"render_mode": "rgb_array", "switch_prob": 0.0}
     if args.partner:
         kwargs["partners"] = [args.partner]
     if args.model:
         from rili.agents import Agent
+        from rili.envs import env_id
 
+        wanted = env_id(args.env)
         agent = Agent.load(args.model)
+        if env_id(agent.env_name) != wanted:  # rendering the model's own env instead would be a silent surprise
+            raise CLIError(f"--model {args.model} was trained on {agent.env_name}, not {wanted}; accepted: a model "
+                           f"of {args.env}, or `rili render {agent.env_name} --model {args.model}`")
         env = agent.make_env(partner=args.partner, render_mode="rgb_array", switch_prob=0.0)
         frames = agent.rollout(env, args.interactions, seed=args.seed, render=True)["frames"]
     else:

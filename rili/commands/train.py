@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 from typing import Any, Sequence
 
-from rili.commands import CLIError
+from rili.commands import CLIError, check_folder
 
 HELP = "train an agent (or --resume a killed run)"
 
@@ -30,7 +30,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--recipe", help="training recipe: default (learns faster) or paper (the paper's exactly); "
                                     "the same as --set recipe=...")
     p.add_argument("--out", help="run directory (default runs/ENV-ALGO-RECIPE-sSEED, or -sFIRST-LAST with --seeds)")
-    p.add_argument("--resume", metavar="DIR", help="continue the run (or population) in DIR from its last checkpoint")
+    p.add_argument("--resume", metavar="DIR",
+                   help="continue the run (or population) in DIR from its last checkpoint, as its run.json records "
+                        "it: only --interactions, --checkpoint-every and --no-progress apply (ENV, ALGO, --seed, "
+                        "--partners, --switch-prob, --device, --recipe, --set and --out are refused)")
     p.add_argument("--checkpoint-every", type=int, metavar="M",
                    help="interactions between checkpoints (default 100; on --resume, the run's)")
     p.add_argument("--set", nargs="+", metavar="KEY=VALUE", help="agent parameters, e.g. --set batch_size=64 lr=1e-3")
@@ -86,6 +89,12 @@ def run(args: argparse.Namespace) -> int:
         raise CLIError("give --seed or --seeds, not both")
     if args.resume and args.seeds is not None:
         raise CLIError("--resume continues the run's own seeds: drop --seeds")
+    if args.resume:
+        _refuse_changes_on_resume(args)
+    check_folder(args.out)
+    for option, value in (("--interactions", args.interactions), ("--checkpoint-every", args.checkpoint_every)):
+        if value is not None and value < 1:
+            raise CLIError(f"{option} must be at least 1, got {value}")
     if args.resume and (Path(args.resume) / POPULATION_FILE).exists():
         return _resume_population(args)
     if args.seeds is not None:
@@ -106,6 +115,19 @@ def run(args: argparse.Namespace) -> int:
     print(f"done: {agent.interactions_done} interactions; checkpoint {out / 'checkpoint.pt'}; "
           f"log {out / 'progress.csv'}")
     return 0
+
+
+def _refuse_changes_on_resume(args: argparse.Namespace) -> None:
+    """A resumed run is the training its run.json records: an option that would change it is refused,
+    not dropped without a word (a different training belongs in another --out)."""
+    given = [name for name, value in (("ENV", args.env), ("ALGO", args.algorithm), ("--seed", args.seed),
+                                      ("--partners", args.partners), ("--switch-prob", args.switch_prob),
+                                      ("--device", args.device), ("--recipe", args.recipe), ("--set", args.set),
+                                      ("--out", args.out)) if value is not None]
+    if given:
+        raise CLIError(f"--resume {args.resume} continues the training its run.json records; {', '.join(given)} "
+                       f"would change it: drop {'it' if len(given) == 1 else 'them'} (accepted with --resume: "
+                       "--interactions, --checkpoint-every, --no-progress), or train anew into another --out")
 
 
 def _new_spec(args: argparse.Namespace, seed: int) -> Any:

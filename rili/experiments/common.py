@@ -45,6 +45,12 @@ def make_context(experiment: str, budget: str, out: str | os.PathLike | None = N
     """Resolve the folders: ``out`` defaults to ``results/<budget>/<experiment>``, ``runs`` to ``out/../runs``."""
     out_path = Path(out) if out is not None else Path("results") / budget / experiment
     runs_path = Path(runs) if runs is not None else out_path.parent / "runs"
+    if int(jobs) != jobs or jobs < 1:  # refused before any folder is made
+        raise ValueError(f"--jobs must be an integer >= 1, got {jobs}")
+    for option, path in (("--out", out_path), ("--runs", runs_path)):
+        if path.exists() and not path.is_dir():
+            raise ValueError(f"{option} {path} is an existing file; accepted: a folder (new, or one an experiment "
+                             "wrote)")
     out_path.mkdir(parents=True, exist_ok=True)
     runs_path.mkdir(parents=True, exist_ok=True)
     return Context(out_path, runs_path, int(jobs), address, population_size)
