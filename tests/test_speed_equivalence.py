@@ -1,10 +1,24 @@
 """The fast update learns exactly what the plain one does.
 
 ``Agent.update`` runs both critics as one batched ensemble, fused Adam, a shared backward pass
-for the actor and the temperature and a simplified log-probability. :func:`reference_update`
-below is the same update written plainly from the paper's equations — two separate Q-MLPs,
-``F.mse_loss`` per critic, textbook Adam, one backward pass per loss — and it must produce the
+for the actor and the temperature and a simplified log-probability. :meth:`Reference.update`
+below is the same update written plainly from the paper's equations, and it must produce the
 same losses and weights, step for step, from the same seed.
+
+What the reference writes itself, and so what these tests check in ``Agent.update``: the critics as two
+separate ``nn.Linear`` MLPs (from the ensemble's weights), ``F.mse_loss`` per critic, textbook Adam
+(``foreach=False, fused=False``), one backward pass per loss, the tanh-squashed Gaussian's log-probability,
+the per-step inputs x_t (state, t / H, z_t, the reward feedback) and the crossing into the next interaction,
+the n-step targets step by step, SILI's stability term, Equation 1's loss (the refined z_t and the step
+drawn for it, the partner-prediction and latent-dynamics terms), the Polyak updates and the order of it all.
+
+What it takes from the agent's own code instead, and so what these tests do NOT check (a bug there is on
+both sides): the replay buffer's sampling and window layout (``agent.buffer.sample``) and its
+``interaction_features``; the encoder's embedding, head and refinement network U (only their composition
+around torch's ``nn.GRU`` is written here; ``test_encoder_is_torchs_gru_and_pair_is_two_histories`` checks
+that composition against ``Encoder.forward`` and ``pair``); the decoder's forward pass (``decoder.predict``,
+``decoder.dynamics``); the actor's trunk, ``scale`` and ``center``. Those have tests of their own
+(tests/test_agents.py: windows, the ring buffer, the actor, the encoder, the decoder).
 """
 
 import copy

@@ -31,6 +31,14 @@ def tiny_agent():
     return agent
 
 
+def circle_reward_range(env) -> tuple[float, float]:
+    """The bounds of one Circle interaction's total reward, from its geometry: after step t the ego agent is within
+    t x max_move x sqrt(2) of its start, the partner on the unit circle, and each step earns -100 x their distance."""
+    start = float(np.linalg.norm(env.start))
+    reach = [start + t * env.max_move * np.sqrt(2) for t in range(1, env.horizon + 1)]
+    return -100.0 * sum(r + 1.0 for r in reach), -100.0 * sum(max(0.0, 1.0 - r) for r in reach)
+
+
 def weights(module: torch.nn.Module) -> dict[str, torch.Tensor]:
     return {k: v.clone() for k, v in module.state_dict().items()}
 
@@ -111,7 +119,13 @@ def test_transfer_freezes_the_policy_and_adapts_the_latent_model(tiny_agent):
     for name, w in before.items():
         assert same(weights(getattr(tiny_agent, name)), w)
     assert result.rewards.shape == (8,)
-    assert np.all(result.rewards < 0)  # Circle's rewards are negative distances
+    # Each interaction executed a bank row, open loop, and the reward reported is the one the new partner's buffer
+    # learned from (float32 there), within what a Circle interaction can earn (about -3 056 .. -22)
+    for record in result.records:
+        np.testing.assert_array_equal(record["actions"], result.transfer.plan(record["choice"]))
+    np.testing.assert_allclose(result.rewards, result.transfer.buffer.rewards[:8].sum(-1).double().numpy(), rtol=1e-5)
+    low, high = circle_reward_range(adapted.env)
+    assert np.all((low <= result.rewards) & (result.rewards <= high)), (low, high, result.rewards)
     assert result.transfer.buffer.total == 8
     assert set(result.transfer.buffer.partner_names) == {"new"}
 
@@ -513,7 +527,8 @@ def test_the_new_partner_benchmark_summarises_each_methods_runs(tiny_run, tmp_pa
     assert [row["method"] for row in rows] == list(METHODS)
     for row in rows:
         rewards = np.load(tmp_path / f"{row['method']}.npy")
-        assert rewards.shape == (2, 5) and (rewards < 0).all()
+        low, high = circle_reward_range(Agent.load(tiny_run).env)
+        assert rewards.shape == (2, 5) and ((low <= rewards) & (rewards <= high)).all(), (low, high, rewards)
         assert row["all"] == pytest.approx(rewards.mean(), abs=0.06)
         assert row["first_fifth"] == pytest.approx(rewards[:, 0].mean(), abs=0.06)
     # Run r is seeded with r, as the experiment's: the same as adapt() called directly.
