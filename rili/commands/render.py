@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from rili.commands import CLIError
+
 HELP = "save a GIF of a few interactions"
 
 
@@ -29,6 +31,8 @@ def run(args: argparse.Namespace) -> int:
     from rili.commands.train import env_arguments
     from rili.envs.rendering import record_frames, save_gif
 
+    if args.interactions < 1:
+        raise CLIError(f"--interactions must be at least 1, got {args.interactions}")
     extra = env_arguments(args.env_arg)
     kwargs: dict[str, Any] = {**extra, "render_mode": "rgb_array", "switch_prob": 0.0}
     if args.partner:
