@@ -140,8 +140,9 @@ def _refuse_changes_on_resume(args: argparse.Namespace) -> None:
     not dropped without a word (a different training belongs in another --out)."""
     given = [name for name, value in (("ENV", args.env), ("ALGO", args.algorithm), ("--seed", args.seed),
                                       ("--partners", args.partners), ("--switch-prob", args.switch_prob),
-                                      ("--env-arg", args.env_arg), ("--device", args.device), ("--recipe", args.recipe), ("--set", args.set),
-                                      ("--out", args.out)) if value is not None]
+                                      ("--env-arg", args.env_arg), ("--device", args.device),
+                                      ("--recipe", args.recipe), ("--set", args.set), ("--out", args.out))
+             if value is not None]
     if given:
         raise CLIError(f"--resume {args.resume} continues the training its run.json records; {', '.join(given)} "
                        f"would change it: drop {'it' if len(given) == 1 else 'them'} (accepted with --resume: "
