@@ -159,12 +159,13 @@ def test_demo_end_to_end_as_installed(tmp_path):
 def test_pretrained_models_load_everywhere_a_run_does(tmp_path, capsys, monkeypatch):
     """A run shipped as pretrained:NAME is evaluated, rendered and adapted by name (here into a
     temporary models folder; the package's own are listed by rili.pretrained.available())."""
+    import rili.model_paths as model_paths
     import rili.pretrained as pretrained
 
     run_dir = tmp_path / "run"
     assert run(capsys, "train", "circle", "rili", "--interactions", "8", "--out", str(run_dir), "--no-progress",
                *TINY)[0] == 0
-    monkeypatch.setattr(pretrained, "MODELS_DIR", tmp_path / "models")
+    monkeypatch.setattr(model_paths, "MODELS_DIR", tmp_path / "models")
     monkeypatch.chdir(tmp_path)
     info = pretrained.ship(run_dir, "circle", keep=5, evaluate=3)
     assert info["buffer_kept"] == 5 and set(info["evaluation"]["mean_cost"]) == {"dynamics1", "dynamics2", "dynamics3"}

@@ -882,8 +882,8 @@ def portable_env_kwargs(env_kwargs: dict[str, Any]) -> dict[str, Any]:
 
 def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     """Load a checkpoint file (or a run directory's, or ``pretrained:NAME``, a model shipped in the
-    package: :mod:`rili.pretrained`), with a clear error if it is missing, corrupt or not rili's."""
-    from rili.pretrained import resolve
+    package: :mod:`rili.model_paths`), with a clear error if it is missing, corrupt or not rili's."""
+    from rili.model_paths import resolve
 
     path = resolve(path)
     if path.is_dir():
