@@ -15,8 +15,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     parser.add_argument("name", choices=EXPERIMENTS, help="which experiment")
     parser.add_argument("--budget", default="quick", choices=list(BUDGETS),
-                        help="smoke (tests, < 3 min), quick (< 30 min on 2 cores), paper (the paper's scale)")
-    parser.add_argument("--seeds", type=int, help="training seeds per method (default: the budget's)")
+                        help="smoke (tests, < 3 min), quick (< 30 min on 2 cores), standard (3 000 interactions "
+                             "per agent, default recipe, 10 seeds; 5 on Robot, 3 on Tower), paper (the paper's scale)")
+    parser.add_argument("--seeds", type=int, help="training seeds per method on every environment (default: the budget's)")
     parser.add_argument("--jobs", type=int, default=1, help="parallel trainings through Ray (1: in this process)")
     parser.add_argument("--ray-address", help="a Ray cluster to run on (e.g. ray://host:10001 or auto)")
     parser.add_argument("--out", help="the experiment's folder (default results/BUDGET/NAME)")

@@ -7,7 +7,7 @@ and ``learning-curves`` (evaluation cost against training interactions, recipes 
 - :mod:`~rili.experiments.user_study` — the user study with simulated participants;
 - :mod:`~rili.experiments.learning_curves` — learning curves of RILI under each training recipe and the Oracle;
 - :mod:`~rili.experiments.stats` — the ANOVAs and post-hoc tests;
-- :mod:`~rili.experiments.budgets` — ``smoke``, ``quick``, ``paper``;
+- :mod:`~rili.experiments.budgets` — ``smoke``, ``quick``, ``standard``, ``paper``;
 - :mod:`~rili.experiments.runs` — trainings and evaluations as tasks, run in-process or through Ray.
 
 Example::
@@ -35,7 +35,8 @@ def run_experiment(name: str, budget: str = "quick", seeds: int | None = None, j
     """Run (or finish) experiment ``name`` at ``budget``; returns the paths written.
 
     ``out`` defaults to ``results/<budget>/<name>``, ``runs`` (the trainings, shared by the
-    experiments) to ``<out>/../runs``. ``seeds`` defaults to the budget's. ``recipe``: the training
+    experiments) to ``<out>/../runs``. ``seeds`` defaults to the budget's (per environment where it has
+    ``env_seeds``); given, it holds on every environment. ``recipe``: the training
     recipe of every agent (default: :data:`~rili.agents.config.DEFAULT_RECIPE`); ``learning-curves``
     takes several and ``envs`` (default: Circle). ``population_size``: the most seeds of one
     training trained together as a population (default: all; 1: every training alone).
@@ -58,6 +59,8 @@ def run_experiment(name: str, budget: str = "quick", seeds: int | None = None, j
     n_seeds = b.seeds if seeds is None else int(seeds)
     if n_seeds < 1:
         raise ValueError(f"--seeds must be at least 1, got {n_seeds}")
+    if seeds is not None:  # --seeds N: N on every environment
+        b = dataclasses.replace(b, seeds=n_seeds, env_seeds={})
     if population_size is not None and population_size < 1:
         raise ValueError(f"--population-size must be at least 1, got {population_size}")
     if name == "learning-curves":

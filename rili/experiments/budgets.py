@@ -1,4 +1,5 @@
-"""How much compute each experiment gets: ``smoke`` (tests), ``quick`` (minutes), ``paper`` (the paper's scale).
+"""How much compute each experiment gets: ``smoke`` (tests), ``quick`` (minutes), ``standard`` (3 000 interactions
+per agent under ``default``, enough seeds for the statistics), ``paper`` (the paper's scale).
 
 A budget fixes everything that trades time for fidelity: training interactions per
 environment, the agents' network sizes and update rate, evaluation interactions, the
@@ -44,12 +45,14 @@ class Budget:
     """Every size of the three experiments.
 
     Attributes:
-        name: ``smoke``, ``quick`` or ``paper``.
+        name: ``smoke``, ``quick``, ``standard`` or ``paper``.
         train_interactions: training interactions per environment short name.
         agent: :class:`~rili.agents.config.AgentConfig` overrides shared by every algorithm.
         checkpoint_every: interactions between checkpoints of a training.
         eval_interactions: evaluation interactions per dynamics, per environment.
         seeds: training seeds per (environment, algorithm) unless ``--seeds`` says otherwise.
+        env_seeds: per environment short name, its seeds where they differ from ``seeds``
+            (:meth:`seeds_for`); ``--seeds N`` sets N on every environment.
         planner: per environment, the upper-bound planner's settings.
         adapt_interactions: experiment 2's interactions with the new partner (the paper: 500).
         adapt_runs: experiment 2's runs per method (the paper: 5).
@@ -82,6 +85,18 @@ class Budget:
     curve_agent: dict[str, Any] = field(default_factory=lambda: {"threads": 1})
     curve_marks: int = 6
     curve_eval_interactions: int = 190
+    env_seeds: dict[str, int] = field(default_factory=dict)
+
+    def seeds_for(self, env: str, seeds: int | None = None) -> int:
+        """Training seeds on ``env``: its ``env_seeds`` entry, else ``seeds`` (default: the budget's)."""
+        return self.env_seeds.get(env, self.seeds if seeds is None else seeds)
+
+    def seeds_text(self, envs: tuple[str, ...], seeds: int | None = None) -> str:
+        """``"3 seed(s)"``, or ``"seeds: circle 10, robot 5"`` where the environments differ."""
+        counts = {env: self.seeds_for(env, seeds) for env in envs}
+        if len(set(counts.values())) == 1:
+            return f"{next(iter(counts.values()))} seed(s)"
+        return "seeds: " + ", ".join(f"{env} {n}" for env, n in counts.items())
 
 
 def _planners(circle: int, driving: int, robot: int) -> dict[str, PlannerSettings]:
@@ -134,6 +149,27 @@ BUDGETS: dict[str, Budget] = {
         adapt_interactions=250,
         adapt_runs=5,
         transfer={"bank_size": 40, "explore_interactions": 30},
+        study_per_group=6,
+        study_interactions=35,
+    ),
+    # 3 000 training interactions per agent on every environment (Robot too), as the shipped models; the paper's
+    # networks (no width overrides: the recipe's), the `default` recipe (rili experiment's unless --recipe), the seeds
+    # of one training as one population, evaluation as `rili evaluate --interactions 190`. Experiment 1: 10 seeds on
+    # Circle and Driving, 5 on Robot; experiment 2: 10 runs of 500 interactions per method, run r from the RILI agent
+    # of seed r mod seeds (10 agents on Circle and Driving, 5 on Robot); the user study: 3 trained agents per
+    # condition (participant k meets seed k mod 3).
+    "standard": Budget(
+        name="standard",
+        train_interactions=dict.fromkeys(("circle", "driving", "robot", "tower"), 3000),
+        agent={"threads": 1},
+        checkpoint_every=100,
+        eval_interactions=dict.fromkeys(("circle", "driving", "robot", "tower"), 190),
+        seeds=10,
+        env_seeds={"robot": 5, "tower": 3},
+        planner=_planners(190, 190, 34),
+        adapt_interactions=500,
+        adapt_runs=10,
+        transfer={"bank_size": 40, "explore_interactions": 50},
         study_per_group=6,
         study_interactions=35,
     ),

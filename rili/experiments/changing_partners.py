@@ -57,7 +57,7 @@ def train_specs(budget: Budget, seeds: int, envs: tuple[str, ...] = ENVS,
                       env_kwargs={"switch_prob": SWITCH_PROB}, config=dict(budget.agent),
                       checkpoint_every=budget.checkpoint_every, eval_partners=DYNAMICS,
                       eval_interactions=budget.eval_interactions[env], eval_seed=EVAL_SEED)
-            for env in envs for method in methods for seed in range(seeds)]
+            for env in envs for method in methods for seed in range(budget.seeds_for(env, seeds))]
 
 
 @dataclass(frozen=True)
@@ -103,7 +103,7 @@ def run(budget: Budget, seeds: int, ctx: Context, command: str = "") -> dict[str
     plot(frame, bound, ctx.out / NAME)
     report = analyse(frame, bound)
     wall = {r["name"]: round(r["seconds"], 1) for r in trained}
-    text = (f"# Experiment 1: changing partners (budget `{budget.name}`, {seeds} seed(s))\n\n"
+    text = (f"# Experiment 1: changing partners (budget `{budget.name}`, {budget.seeds_text(ENVS, seeds)})\n\n"
             f"Training interactions: {budget.train_interactions}; agent overrides: `{budget.agent}`; "
             f"evaluation interactions per dynamics: {budget.eval_interactions}.\n\n{report}"
             + footer(ctx, command or f"rili experiment {NAME} --budget {budget.name} --seeds {seeds}"))

@@ -62,7 +62,7 @@ def train_specs(budget: Budget, seeds: int, envs: Sequence[str], recipes: Sequen
                       env_kwargs={"switch_prob": SWITCH_PROB}, config={**budget.curve_agent, "recipe": recipe},
                       checkpoint_every=budget.checkpoint_every, eval_interactions=budget.curve_eval_interactions,
                       eval_seed=EVAL_SEED)
-            for env in envs for algorithm, recipe in pairs for seed in range(seeds)]
+            for env in envs for algorithm, recipe in pairs for seed in range(budget.seeds_for(env, seeds))]
 
 
 def stored_curve(spec: TrainSpec, run_dir: Path) -> dict[str, Any] | None:
@@ -191,7 +191,8 @@ def report(budget: Budget, seeds: int, ctx: Context, command: str = "", envs: Se
                if env in PLANNED_ENVS else 0.0 for env in envs}  # Tower: 0, every block in place
     write_csv(frame, ctx.out / f"{NAME}.csv")
     plot(frame, planner, ctx.out / NAME)
-    text = (f"# Learning curves (budget `{budget.name}`, {seeds} seed(s), recipes {', '.join(recipes)})\n\n"
+    text = (f"# Learning curves (budget `{budget.name}`, {budget.seeds_text(tuple(envs), seeds)}, recipes "
+            f"{', '.join(recipes)})\n\n"
             f"Training interactions: { {e: budget.curve_interactions[e] for e in envs} }; agent overrides: "
             f"`{budget.curve_agent}`; evaluation: mean action, no switching, {budget.curve_eval_interactions} "
             f"interactions per partner.\n\n{summary(frame, planner)}"

@@ -3,7 +3,7 @@
 The RILI agents of experiment 1 (trained on Dynamics 1-3) meet each environment's ``new``
 partner for ``adapt_interactions`` interactions (the paper: 500), ``adapt_runs`` runs per
 method (the paper: 5), by :func:`rili.agents.adapt.adapt`. Run r starts from the RILI
-agent of seed ``r mod seeds`` and seeds its adaptation with r.
+agent of seed ``r mod seeds`` (the environment's seeds) and seeds its adaptation with r.
 
 Outputs in the experiment folder: ``new-partner.csv`` (``env, method, run, agent_seed,
 interaction, reward``), ``new-partner.png``/``.pdf`` (reward against interaction, mean and
@@ -83,7 +83,7 @@ def run(budget: Budget, seeds: int, ctx: Context, command: str = "") -> dict[str
     specs = train_specs(budget, seeds, methods=("rili",))
     trained, _ = run_trainings(specs, ctx.runs, ctx.jobs, ctx.address, ctx.population_size)
     run_dirs = {(r["env"], r["seed"]): r["run_dir"] for r in trained}
-    tasks = [AdaptTask(env, method, r, run_dirs[(env, r % seeds)], budget.adapt_interactions,
+    tasks = [AdaptTask(env, method, r, run_dirs[(env, r % budget.seeds_for(env, seeds))], budget.adapt_interactions,
                        str(ctx.out / "adapt" / f"{env}-{method}-r{r}"), dict(budget.transfer))
              for env in ENVS for method in METHODS for r in range(budget.adapt_runs)]
     # Scratch and Resume train (slow), Transfer only adapts its encoder: the slow ones first.
@@ -91,15 +91,16 @@ def run(budget: Budget, seeds: int, ctx: Context, command: str = "") -> dict[str
     results = run_tasks(tasks, jobs=ctx.jobs, address=ctx.address)
     rows = []
     for task, rewards in zip(tasks, results):
-        rows += [{"env": task.env, "method": task.method, "run": task.run, "agent_seed": task.run % seeds,
+        rows += [{"env": task.env, "method": task.method, "run": task.run,
+                  "agent_seed": task.run % budget.seeds_for(task.env, seeds),
                   "interaction": i + 1, "reward": reward} for i, reward in enumerate(rewards)]
     frame = pd.DataFrame(rows).sort_values(["env", "method", "run", "interaction"])
     write_csv(frame, ctx.out / f"{NAME}.csv")
     plot(frame, ctx.out / NAME)
     text = (f"# Experiment 2: new partner (budget `{budget.name}`, {budget.adapt_runs} runs per method, "
             f"{budget.adapt_interactions} interactions)\n\nThe RILI agents of experiment 1 "
-            f"({seeds} seed(s), {budget.train_interactions} training interactions) meet each environment's "
-            f"`new` partner. RILI-Transfer options: `{budget.transfer}`.\n\n{analyse(frame)}"
+            f"({budget.seeds_text(ENVS, seeds)}, {budget.train_interactions} training interactions) meet each "
+            f"environment's `new` partner. RILI-Transfer options: `{budget.transfer}`.\n\n{analyse(frame)}"
             + footer(ctx, command or f"rili experiment {NAME} --budget {budget.name} --seeds {seeds}"))
     atomic_write_text(ctx.out / "stats.md", text)
     return {"csv": ctx.out / f"{NAME}.csv", "stats": ctx.out / "stats.md"}

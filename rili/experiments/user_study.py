@@ -162,13 +162,14 @@ def train_specs(budget: Budget, seeds: int) -> list[TrainSpec]:
     return [TrainSpec(env="tower", algorithm=algorithm, seed=seed, interactions=budget.train_interactions["tower"],
                       env_kwargs={"switch_prob": SWITCH_PROB}, config=dict(budget.agent),
                       checkpoint_every=budget.checkpoint_every, eval_partners=(*TRAINED_PARTNERS, "ends-in"),
-                      eval_interactions=100)
-            for algorithm in ("sili", "rili") for seed in range(seeds)]
+                      eval_interactions=budget.eval_interactions.get("tower", 100))
+            for algorithm in ("sili", "rili") for seed in range(budget.seeds_for("tower", seeds))]
 
 
 def run(budget: Budget, seeds: int, ctx: Context, command: str = "", max_slip: float = MAX_SLIP) -> dict[str, Any]:
     """Train the robot, run every participant in both conditions, write CSV, figure, stats.md."""
     specs = train_specs(budget, seeds)
+    seeds = budget.seeds_for("tower", seeds)
     trained, _ = run_trainings(specs, ctx.runs, ctx.jobs, ctx.address, ctx.population_size)
     run_dirs = {(r["algorithm"], r["seed"]): r["run_dir"] for r in trained}
     people = participants(budget.study_per_group, max_slip)
@@ -188,7 +189,8 @@ def run(budget: Budget, seeds: int, ctx: Context, command: str = "", max_slip: f
             f"`{budget.study_transfer or 'the defaults of rili.agents.transfer.TransferConfig'}`. The robot trained "
             f"{budget.train_interactions['tower']} interactions on {', '.join(TRAINED_PARTNERS)} "
             f"({seeds} seed(s); participant k uses seed k mod {seeds}).\n\n"
-            f"## The trained agents against each dynamics (cost per interaction, mean action, 100 interactions)\n\n"
+            f"## The trained agents against each dynamics (cost per interaction, mean action, "
+            f"{budget.eval_interactions.get('tower', 100)} interactions)\n\n"
             f"{training}\n\n{analyse(frame)}"
             + footer(ctx, command or f"rili experiment {NAME} --budget {budget.name} --seeds {seeds}"))
     atomic_write_text(ctx.out / "stats.md", text)
