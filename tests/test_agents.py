@@ -239,7 +239,7 @@ def test_every_algorithm_learns_a_few_interactions(algorithm):
 @pytest.mark.parametrize("algorithm", ["sac", "oracle"])
 def test_an_agent_without_a_learned_latent_trains_the_same_whatever_its_latent_widths(algorithm):
     """SAC and the Oracle build no encoder or decoder, so their widths cannot change what they learn: an
-    experiment may keep their runs when only those widths change (docs/results.md, session 33)."""
+    experiment may keep their runs when only those widths change."""
     def trained(width: int) -> Agent:
         agent = Agent("circle", algorithm, seed=0, **{**TINY, "encoder_hidden": width, "decoder_hidden": width})
         agent.learn(8, progress=False)

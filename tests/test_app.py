@@ -80,20 +80,6 @@ def test_the_shipped_models_serve_every_condition(models):
         assert (folder / "bank.pt").exists()
 
 
-def test_pretraining_trains_and_ships_under_the_recipe_asked_for(tmp_path):
-    from rili.app.models import BANK_FILE, load_agent
-    from rili.app.pretrain import main as pretrain
-
-    work, out = tmp_path / "work", tmp_path / "out"
-    assert pretrain(["--interactions", "12", "--algorithms", "sili", "--recipe", "paper", "--work", str(work),
-                     "--out", str(out), "--keep", "8", "--no-progress"]) == 0
-    assert json.loads((work / "sili" / "run.json").read_text())["config"]["recipe"] == "paper"
-    shipped = json.loads((out / "sili" / "run.json").read_text())
-    assert shipped["interactions_trained"] == 12 and shipped["buffer_kept"] == 8
-    assert (out / "sili" / BANK_FILE).exists()
-    assert load_agent(out / "sili" / "checkpoint.pt").config.recipe == "paper"
-
-
 def test_critic_weights_map_between_the_two_layouts():
     from rili.agents.networks import TwinCritic
     from rili.app.models import portable_critic

@@ -53,10 +53,8 @@ def test_rili_influences_changing_partners_better_than_sac_on_circle(paper_rili)
 
 def test_the_default_recipe_learns_faster_than_the_papers(paper_rili):
     """RILI, 600 interactions each (seed 0): the mean training cost of the last 250 interactions, and the
-    evaluation. Measured under session 25's `default` (on Circle one interaction in 50 starts afresh with a new
-    partner) on an AMD EPYC: training 576 against the paper's 788, evaluation 487 against 761 (per partner
-    485 / 553 / 423 against 833 / 775 / 675); under session 13's: training 538, evaluation 425. At 1 000
-    interactions under session 12's `default`, on an Intel Xeon: training 589 against 764."""
+    evaluation. Measured before commit 7c8dfa9, on an AMD EPYC: training 576 against the paper's 788, evaluation 487
+    against 761 (per partner 485 / 553 / 423 against 833 / 775 / 675)."""
     agent, costs = train("rili", 600, recipe="default")
     default, paper = np.mean(costs[-250:]), np.mean(paper_rili[1][-250:])
     evaluation = evaluate(agent)

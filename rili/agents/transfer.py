@@ -115,7 +115,7 @@ class TransferConfig:
             False elsewhere. Where a partner keeps its rule a row's reward is the same each time it is played (up to
             the person's slips), and the decoder, a few Equation 1 steps away from the trained builders, ranked one
             wrong arrangement first however often it failed: in the simulated user study the new builder got the
-            same all-wrong tower about ten times a session (docs/results.md, the user study, session 36). Where the
+            same all-wrong tower about ten times a session (docs/results.md, the user study). Where the
             partner moves every interaction (Circle, Driving, Robot) a row's past reward is of another state of the
             partner: on experiment 2's new partners it cost (Circle -1 089 against -547, Driving -34.6 against -24.9).
     """

@@ -10,7 +10,7 @@ interaction. Pieces:
 - :mod:`rili.app.models` — the trained models a server holds, and the learners made from them.
 - :mod:`rili.app.store` — SQLite: sessions, interactions, the learner's state, CSV export.
 - :mod:`rili.app.server` — the FastAPI app and its JSON API; ``static/`` holds the page.
-- :mod:`rili.app.pretrain` — makes the Tower models shipped in ``rili/models/tower``.
+- the Tower models it ships in ``rili/models/tower`` are made by ``python -m rili.pretrained train --only tower tower-sili``.
 - :mod:`rili.commands.app` — ``rili app`` and ``rili app export``.
 """
 

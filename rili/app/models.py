@@ -55,7 +55,7 @@ def portable_critic(critic: dict[str, torch.Tensor], template: dict[str, torch.T
 def load_agent(path: Path, device: str = "cpu") -> Agent:
     """``Agent.load``, tolerant of how a shipped model was slimmed and of the critic's layout.
 
-    Optimisers saved without moment estimates (see :mod:`rili.app.pretrain`) are this rili's
+    Optimisers saved without moment estimates (see :mod:`rili.pretrained`) are this rili's
     fresh ones, and the twin critic is mapped onto this rili's layout (:func:`portable_critic`),
     so the shipped models load whichever layout the code in use has.
     """
