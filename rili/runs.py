@@ -60,9 +60,14 @@ class RunSpec:
         return Agent(self.env, self.algorithm, seed=self.seed, env_kwargs=dict(self.env_kwargs), **self.config)
 
     def record(self) -> dict[str, Any]:
-        """What ``run.json`` holds: these fields, with ``config`` resolved to the whole configuration."""
-        return plain({**{f.name: getattr(self, f.name) for f in fields(RunSpec)},
-                      "config": resolved_config(self.algorithm, self.config, self.env)})
+        """What ``run.json`` holds: these fields, with ``config`` resolved to the whole configuration, and
+        ``precision``, the update's arithmetic its ``precision`` option resolves to on this machine (``auto``:
+        float32 or bfloat16, as the agent resolves it)."""
+        from rili.agents.precision import resolve_precision
+
+        config = resolved_config(self.algorithm, self.config, self.env)
+        return plain({**{f.name: getattr(self, f.name) for f in fields(RunSpec)}, "config": config,
+                      "precision": resolve_precision(config["precision"], config["device"])})
 
 
 def resolved_config(algorithm: str, config: dict[str, Any], env: str | None = None) -> dict[str, Any]:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import math
 import os
 import pickle
@@ -34,6 +35,7 @@ from rili.agents.buffer import InteractionBuffer, Windows
 from rili.agents.config import AgentConfig, make_config, saved_config
 from rili.agents.diagnostics import buffer_latent_r2
 from rili.agents.networks import Actor, Decoder, Encoder, TwinCritic, TypeBelief
+from rili.agents.precision import autocast, resolve_precision
 from rili.envs.core import InteractionRecord, PartnerEnv
 from rili.io import atomic_torch_save
 
@@ -61,6 +63,18 @@ def n_step_targets(rewards: torch.Tensor, v_next: torch.Tensor, gamma: float, n:
                           gamma ** offset.clamp(min=0).to(rewards.dtype), torch.zeros((), dtype=rewards.dtype,
                                                                                      device=rewards.device))
     return rewards @ weights + gamma ** steps.to(rewards.dtype) * v_next[:, t + steps - 1]
+
+
+def in_precision(loss: Callable[..., Any]) -> Callable[..., Any]:
+    """A loss method of :class:`Agent` run under the agent's :meth:`~Agent.mixed_precision` (its forward passes in
+    bfloat16 where the agent's precision is; float32: exactly the method)."""
+
+    @functools.wraps(loss)
+    def run(self: "Agent", *args: Any, **kwargs: Any) -> Any:
+        with self.mixed_precision():
+            return loss(self, *args, **kwargs)
+
+    return run
 
 
 class Agent:
@@ -97,6 +111,8 @@ class Agent:
         if cfg.threads is not None:
             torch.set_num_threads(cfg.threads)
         self.device = torch.device(cfg.device)
+        # The update's arithmetic: the precision option, "auto" resolved for this device once, here
+        self.precision = resolve_precision(cfg.precision, self.device)
         self.rng = np.random.default_rng(self.seed)  # batches and random actions
         # The policy's noise, drawn on the CPU whatever the device: the same draws on every device,
         # and a checkpoint's generator state that loads on any of them.
@@ -514,6 +530,7 @@ class Agent:
         b = next_obs.shape[0]
         return torch.cat([next_obs.reshape(b, -1), actions.reshape(b, -1)], dim=-1)
 
+    @in_precision
     def latent_loss(self, window: torch.Tensor, next_obs: torch.Tensor, actions: torch.Tensor, rewards: torch.Tensor,
                     refine_at: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Equation 1: the decoder's squared error on an interaction's (scaled) rewards under z^n.
@@ -529,20 +546,20 @@ class Agent:
         types (:meth:`~rili.agents.networks.TypeBelief.window_nll`), and z^n, z^{n+1} are beliefs."""
         if self.types:  # the partner types' mixture likelihood of the whole window, not Equation 1
             return self.encoder.nll_and_pair(window)
-        z, z_next = self.encoder.pair(window)  # z^n, and z^{n+1} (no gradient: a target)
+        z, z_next = (v.float() for v in self.encoder.pair(window))  # z^n, z^{n+1} (no gradient: a target)
         xi = self.decoder_input(next_obs, actions)
         dynamics = (self.config.latent_dynamics_weight * self.latent_dynamics_error(z, window[:, -1], z_next)
                     if self.decoder.dynamics is not None else 0.0)
         if not self.refines:
             if not self.decoder.predicted:
-                return F.mse_loss(self.decoder(xi, z), rewards) + dynamics, z, z_next
+                return F.mse_loss(self.decoder(xi, z).float(), rewards) + dynamics, z, z_next
             return self.step_errors(xi, z, rewards, next_obs).mean() + dynamics, z, z_next
         if refine_at is None:
             raise ValueError("refine_latent's loss needs refine_at, the refined step scored in each window")
         b, h = xi.shape[0], self.horizon
         prefixes = window[:, -1].unsqueeze(1) * self._prefix_mask[1:]  # interaction n's first 1 .. H - 1 steps
         later = self.encoder.refined(z.unsqueeze(1).expand(b, h - 1, z.shape[-1]), prefixes,
-                                     self._time[:, 1:].expand(b, h - 1, 1))
+                                     self._time[:, 1:].expand(b, h - 1, 1)).float()
         zs = torch.cat([z.unsqueeze(1), later], dim=1)  # (B, H, latent): z_0 = z
         z_t = zs.take_along_dim(refine_at.view(b, 1, 1), dim=1)  # (B, 1, latent)
         scored = torch.cat([z.unsqueeze(1), z_t], dim=1)  # (B, 2, latent): z_0 and the drawn z_t
@@ -557,7 +574,7 @@ class Agent:
         (one minus an R^2), so that no scale of z makes it small: only a z^n that knows how the partner responds to
         the interaction does. The variance has a floor of 0.1 (a trained Circle z varies by about 2): a new encoder's z
         barely varies (1e-4), and the term must not outweigh the rewards' before z says anything."""
-        error = (self.decoder.next_latent(z, features) - z_next).square().sum(-1).mean()
+        error = (self.decoder.next_latent(z, features).float() - z_next).square().sum(-1).mean()
         return error / z_next.var(0).sum().clamp_min(0.1)
 
     def step_errors(self, xi: torch.Tensor, z: torch.Tensor, rewards: torch.Tensor,
@@ -565,7 +582,7 @@ class Agent:
         """The decoder's squared error at each step (..., H) under z: its reward's, plus, with
         ``partner_prediction_weight``, that weight times the mean error on the partner's entries of the
         next state (``next_obs`` (..., H, obs); scaled from the observation box to [-1, 1])."""
-        predicted_rewards, predicted_obs = self.decoder.predict(xi, z)
+        predicted_rewards, predicted_obs = (v.float() for v in self.decoder.predict(xi, z))
         errors = (predicted_rewards - rewards).square()
         if self.decoder.predicted:
             partner = (next_obs.index_select(-1, self._predicted_obs) - self._predicted_center) / self._predicted_scale
@@ -593,6 +610,7 @@ class Agent:
         self.latent_opt.step()
         return z.detach(), z_next.detach(), latent_loss.detach()
 
+    @in_precision
     def critic_loss(self, x: torch.Tensor, a: torch.Tensor, x_next: torch.Tensor, rewards: torch.Tensor,
                     noise_next: torch.Tensor, alpha: torch.Tensor,
                     weights: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
@@ -602,18 +620,19 @@ class Agent:
         Returns the loss and each transition's absolute error, the two critics' mean (detached)."""
         with torch.no_grad():
             a_next, logp_next = self.actor.sample(x_next, noise=noise_next)
-            q_next = self.critic_target(x_next, a_next).amin(0)  # the twin critics' minimum
+            q_next = self.critic_target(x_next, a_next).float().amin(0)  # the twin critics' minimum
             if self.config.n_step == 1:
                 target = rewards + self.gamma * (q_next - alpha * logp_next)
             else:
                 h = self.horizon
                 target = n_step_targets(rewards.view(-1, h), (q_next - alpha * logp_next).view(-1, h),
                                         self.gamma, self.config.n_step).reshape(-1)
-        q = self.critic(x, a)  # (2, B * H): both critics in one batched pass
+        q = self.critic(x, a).float()  # (2, B * H): both critics in one batched pass
         error = q - target
         squared = error.square() if weights is None else error.square() * weights
         return squared.mean(-1).sum(), error.detach().abs().mean(0)  # MSE of Q1 plus MSE of Q2
 
+    @in_precision
     def actor_loss(self, x: torch.Tensor, noise: torch.Tensor, alpha: torch.Tensor,
                    log_alpha: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """SAC's actor loss at a ~ pi(x) (drawn with ``noise``) and the loss of the temperature
@@ -622,7 +641,7 @@ class Agent:
         The critic's weights get no gradient here (only the actions do), and the two losses touch
         disjoint parameters, so one backward pass of their sum serves both."""
         a_new, logp = self.actor.sample(x, noise=noise)
-        actor_loss = (alpha * logp - self.critic(x, a_new, grad_weights=False).amin(0)).mean()
+        actor_loss = (alpha * logp - self.critic(x, a_new, grad_weights=False).float().amin(0)).mean()
         alpha_loss = -(log_alpha * (logp.detach() + self.target_entropy)).mean()
         return actor_loss, alpha_loss
 
@@ -660,6 +679,13 @@ class Agent:
         chosen = torch.from_numpy(np.sort(self.rng.choice(len(types), cfg.batch_size, replace=False,
                                                           p=weights / weights.sum())))
         return Windows(**{f.name: getattr(pool, f.name)[chosen] for f in dataclasses.fields(Windows)})
+
+    def mixed_precision(self) -> Any:
+        """The context of the update's forward passes: bfloat16 autocast where :attr:`precision` is ``bfloat16``,
+        nothing for ``float32`` (:func:`rili.agents.precision.autocast`). :meth:`latent_loss`, :meth:`critic_loss`
+        and :meth:`actor_loss` run in it (alone, or vmapped by a population), cast the networks' outputs to float32
+        before they reduce them, and return float32 losses; the backward passes and optimiser steps run outside."""
+        return autocast(self.precision, self.device)
 
     def transition_weights(self, weights: torch.Tensor) -> torch.Tensor | None:
         """The windows' importance weights (B,) (or (S, B) in a population) repeated for each of their H steps,
@@ -812,6 +838,7 @@ class Agent:
             "format": CHECKPOINT_FORMAT,
             "algorithm": self.algorithm,
             "config": self.config.to_dict(),
+            "precision": self.precision,  # the one the config's resolved to here ("auto" made float32 or bfloat16)
             "env": self.env_name,
             "env_kwargs": portable_env_kwargs(self.env_kwargs),
             "seed": self.seed,
@@ -830,13 +857,17 @@ class Agent:
         return atomic_torch_save(self.state_dict(), path)
 
     @classmethod
-    def load(cls, path: str | os.PathLike, device: str | None = None, **env_kwargs: Any) -> "Agent":
+    def load(cls, path: str | os.PathLike, device: str | None = None, precision: str | None = None,
+             **env_kwargs: Any) -> "Agent":
         """Rebuild an agent from :meth:`save`; ``env_kwargs`` override the saved ones (for
-        partners of your own, which are saved by name only when they cannot be pickled)."""
+        partners of your own, which are saved by name only when they cannot be pickled); ``device`` and
+        ``precision`` the saved config's (the weights and optimiser state are float32 under either precision)."""
         state = read_checkpoint(path)
         config = dict(state["config"])
         if device is not None:
             config["device"] = device
+        if precision is not None:
+            config["precision"] = precision
         algorithm = state["algorithm"]
         agent = cls(state["env"], algorithm, seed=state["seed"], env_kwargs={**state["env_kwargs"], **env_kwargs},
                     **{k: v for k, v in config.items()})

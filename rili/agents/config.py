@@ -23,6 +23,7 @@ from typing import Any
 
 LATENTS = ("none", "oracle", "learned")
 ENTROPY_TARGETS = ("box", "normalized")
+PRECISIONS = ("float32", "bfloat16", "auto")
 
 
 @dataclass
@@ -158,6 +159,18 @@ class AgentConfig:
         buffer_size: interactions kept in the replay buffer.
         device: ``"cpu"`` or ``"cuda"``.
         threads: torch intra-op threads (``None``: leave torch's default).
+        precision: the update's arithmetic. ``"float32"`` (the paper's, and every recipe's); ``"bfloat16"``: the
+            forward passes of the actor, critics, encoder and decoder in an update run under ``torch.autocast`` in
+            bfloat16 (their matmuls, and so the matmuls of their gradients), while the weights, Adam's moments, the
+            target critics' Polyak averages, the temperature log alpha, the policy's log-probability with its tanh
+            correction, the GRU's state and every loss and its reduction stay float32: those are sums of many
+            small terms or updates smaller than bfloat16's resolution (8 significant bits: a Polyak step of
+            tau = 0.005 would round away), where only the matmuls' products are safe at 3 significant digits.
+            Acting stays float32 (one row: casting the weights to bfloat16 costs more than the product).
+            ``"auto"``: bfloat16 where the device multiplies it in hardware (a CUDA GPU of compute capability 8.0
+            or more, a CPU with AVX512-BF16 or AMX), float32 elsewhere, resolved once per agent
+            (:mod:`rili.agents.precision`, which lists what stays float32 and why; run.json and the checkpoint
+            record the result). ``auto`` is opt-in: no recipe sets it.
     """
 
     recipe: str = "paper"
@@ -209,6 +222,7 @@ class AgentConfig:
     buffer_size: int = 100_000
     device: str = "cpu"
     threads: int | None = None
+    precision: str = "float32"
 
     def validate(self) -> "AgentConfig":
         """Raise ``ValueError`` naming any impossible value; return self."""
@@ -273,6 +287,8 @@ class AgentConfig:
             (self.device == "cpu" or self.device.startswith("cuda"),
              f"device must be 'cpu' or 'cuda[:N]', got {self.device!r}"),
             (self.threads is None or self.threads >= 1, f"threads must be >= 1, got {self.threads}"),
+            (isinstance(self.precision, str) and self.precision in PRECISIONS,
+             f"precision must be one of {', '.join(PRECISIONS)}, got {self.precision!r}"),
         ]
         for ok, message in checks:
             if not ok:

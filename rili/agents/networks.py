@@ -129,8 +129,10 @@ class Encoder(nn.Module):
         r, u = sigmoid(gi + gh) on the first two thirds, n = tanh(gi_n + r * gh_n), h = (1 - u) n + u h."""
         g, size = self.gru, self.gru.hidden_size
         h = None
-        for gi in gates.unbind(1):
-            gh = g.bias_hh_l0 if h is None else nn.functional.linear(h, g.weight_hh_l0, g.bias_hh_l0)
+        # Under bfloat16 autocast only the matmuls run in bfloat16: the gates and the state h are float32 (.float() is
+        # a no-op in float32), so that the state does not lose 8 bits at every one of the k steps it is carried over.
+        for gi in gates.float().unbind(1):
+            gh = g.bias_hh_l0 if h is None else nn.functional.linear(h, g.weight_hh_l0, g.bias_hh_l0).float()
             gi_ru, gi_n = gi.split([2 * size, size], dim=-1)
             gh_ru, gh_n = gh.split([2 * size, size], dim=-1)
             r, u = torch.sigmoid(gi_ru + gh_ru).chunk(2, dim=-1)
@@ -304,7 +306,7 @@ class Actor(nn.Module):
                                       + torch.log(self.scale).sum())
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        h = narrow_input_mlp(self.trunk, x)
+        h = narrow_input_mlp(self.trunk, x).float()  # bfloat16 under autocast: the log-probability stays float32
         mean, log_std = h.chunk(2, dim=-1)
         return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
 
@@ -362,18 +364,20 @@ class TwinCritic(nn.Module):
         (Unpacks as ``q1, q2 = critic(x, a)``.)"""
         xa = torch.cat([x, a], dim=-1)
         if self.frequencies is not None:
-            phase = xa @ self.frequencies
+            # The phase in float32 whatever the precision: bfloat16 would put a phase of ~10 radians off by ~0.04
+            with torch.autocast(xa.device.type, enabled=False):
+                phase = xa.float() @ self.frequencies
             xa = torch.cat([xa, phase.sin(), phase.cos()], dim=-1)
         h = xa.unsqueeze(0).expand(self.members, *xa.shape)
         (w0, w1, w2), (b0, b1, b2) = self.weights, self.biases
         if not grad_weights:
             w0, w1, w2, b0, b1, b2 = (p.detach() for p in (w0, w1, w2, b0, b1, b2))
         h = torch.baddbmm(b0, h, w0)
-        if self.layer_norm:
-            h = nn.functional.layer_norm(h, h.shape[-1:])
+        if self.layer_norm:  # its mean and variance in float32 (a no-op cast in float32; bfloat16 under autocast)
+            h = nn.functional.layer_norm(h.float(), h.shape[-1:])
         h = torch.baddbmm(b1, h.relu_(), w1)
         if self.layer_norm:
-            h = nn.functional.layer_norm(h, h.shape[-1:])
+            h = nn.functional.layer_norm(h.float(), h.shape[-1:])
         h = h.relu_()
         # One output: a multiply-and-sum, not a matmul (its K = 1 backward matmuls run at ~1 GFLOP/s: 0.56 against
         # 1.33 ms forward and backward on 2 x 500 x 256, AMD EPYC, one thread)

@@ -217,7 +217,11 @@ class Population:
         return [{key: float(value[k]) / n for key, value in sums.items()} for k in range(len(self.members))]
 
     def update(self) -> dict[str, torch.Tensor]:
-        """One gradient update of every member (:meth:`Agent.update`, batched): (S,) statistics."""
+        """One gradient update of every member (:meth:`Agent.update`, batched): (S,) statistics.
+
+        In bfloat16 (the members' ``precision``) the agent's losses run their forward passes under autocast
+        here too; under ``vmap`` autocast multiplies in bfloat16 but adds a layer's bias in float32
+        (pytorch/pytorch#192617), so a member matches the agent alone to bfloat16's tolerance, not float32's."""
         lead, cfg, dev, members = self.members[0], self.config, self.device, self.members
         b, h, s = cfg.batch_size, lead.horizon, len(members)
         sampled = [m.sample_windows() for m in members]
@@ -394,9 +398,10 @@ class Population:
         return directory
 
     @classmethod
-    def load(cls, directory: str | os.PathLike, device: str | None = None, **env_kwargs: Any) -> "Population":
+    def load(cls, directory: str | os.PathLike, device: str | None = None, precision: str | None = None,
+             **env_kwargs: Any) -> "Population":
         """Rebuild a population saved by :meth:`save` (all members at the latest interaction count
-        that every one of them has a checkpoint for)."""
+        that every one of them has a checkpoint for); ``device`` and ``precision`` as for :meth:`Agent.load`."""
         candidates = []  # per member: {interactions: checkpoint path}
         for folder in member_dirs(directory).values():
             found = {}
@@ -410,7 +415,8 @@ class Population:
             raise ValueError(f"{directory}: the members' checkpoints share no point of training "
                              f"({[sorted(c) for c in candidates]} interactions); cannot resume the population")
         point = max(common)
-        return cls.from_members([Agent.load(c[point], device=device, **env_kwargs) for c in candidates])
+        return cls.from_members([Agent.load(c[point], device=device, precision=precision, **env_kwargs)
+                                 for c in candidates])
 
 
 def read_population(directory: str | os.PathLike) -> dict[str, Any]:
