@@ -19,17 +19,18 @@ DEFAULT_INTERACTIONS = 1500
 
 
 def run_demo(out: str | Path = "demo", interactions: int = DEFAULT_INTERACTIONS, seed: int = 0,
-             progress: bool = True) -> dict:
+             progress: bool = True, precision: str | None = None) -> dict:
     """Train RILI (the default recipe) on Circle with Dynamics 1-3 (switching with probability 0.01) for
     ``interactions``, then write ``training.png`` (cost against interaction), ``rili-circle.gif`` (the learned behaviour
-    with each partner) and ``evaluation.txt``. A rerun resumes the run in ``out/run``."""
+    with each partner) and ``evaluation.txt``. A rerun resumes the run in ``out/run``. ``precision``: the agent's
+    (:class:`~rili.agents.config.AgentConfig`; None: float32, or on a rerun the run's)."""
     out = Path(out)
     run_dir = out / "run"
     started = time.perf_counter()
     if (run_dir / "checkpoint.pt").exists():
-        agent = Agent.load(run_dir / "checkpoint.pt")
+        agent = Agent.load(run_dir / "checkpoint.pt", precision=precision)
     else:
-        agent = Agent("circle", "rili", seed=seed)
+        agent = Agent("circle", "rili", seed=seed, **({} if precision is None else {"precision": precision}))
     agent.learn(max(0, interactions - agent.interactions_done), progress=progress, log_dir=run_dir,
                 checkpoint_every=100)
     train_seconds = time.perf_counter() - started

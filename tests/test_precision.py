@@ -107,6 +107,52 @@ def test_set_precision_reaches_a_population_trained_from_the_cli(tmp_path, capsy
         assert torch.load(out / f"seed-{seed}" / "checkpoint.pt", weights_only=False)["precision"] == "bfloat16"
 
 
+def test_set_precision_reaches_adapt_and_a_resume_refuses_set(tmp_path, capsys):
+    """adapt continues a float32 run under the precision asked for; train --resume keeps the run's configuration."""
+    out = tmp_path / "run"
+    assert main(["train", "circle", "sac", "--interactions", "5", "--out", str(out), "--no-progress",
+                 *TINY_SET]) == 0
+    adapted = tmp_path / "adapted"
+    code = main(["adapt", str(out), "--partner", "new", "--method", "resume", "--interactions", "2", "--out",
+                 str(adapted), "--no-progress", "--set", "precision=bfloat16"])
+    assert code == 0, capsys.readouterr()
+    assert torch.load(adapted / "checkpoint.pt", weights_only=False)["precision"] == "bfloat16"
+    capsys.readouterr()
+    for argv, message in [
+        (["adapt", str(out), "--partner", "new", "--method", "resume", "--set", "precision=half"],
+         "precision must be one of float32, bfloat16, auto, got 'half'"),
+        (["adapt", str(out), "--partner", "new", "--method", "resume", "--set", "lr=1"],
+         "adapt's --set takes precision only (e.g. --set precision=bfloat16), got lr"),
+        (["train", "--resume", str(out), "--set", "precision=bfloat16"],
+         "--resume continues the run's own configuration (run.json): drop --set"),
+        (["experiment", "changing-partners", "--set", "precision=fp16"],
+         "precision must be one of float32, bfloat16, auto, got 'fp16'"),
+        (["demo", "--set", "batch_size=4"], "demo's --set takes precision only (e.g. --set precision=bfloat16), "
+                                            "got batch_size"),
+    ]:
+        assert main(argv) == 2
+        assert capsys.readouterr().err == f"rili: error: {message}\n"
+
+
+def test_set_precision_reaches_every_training_of_an_experiment_and_the_demo(monkeypatch):
+    import rili.demo
+    from rili.experiments import changing_partners, learning_curves
+
+    seen = {}
+    monkeypatch.setattr(changing_partners, "run", lambda b, n, ctx, command="": seen.update(agent=b.agent) or
+                        {"csv": "c", "stats": "s"})
+    monkeypatch.setattr(learning_curves, "run", lambda b, n, ctx, command="", envs=(), recipes=():
+                        seen.update(curve_agent=b.curve_agent) or {"csv": "c", "stats": "s"})
+    monkeypatch.setattr(rili.demo, "run_demo", lambda **kwargs: seen.update(demo=kwargs["precision"]))
+    assert main(["experiment", "changing-partners", "--budget", "smoke", "--set", "precision=bfloat16"]) == 0
+    assert main(["experiment", "learning-curves", "--budget", "smoke", "--set", "precision=auto"]) == 0
+    assert main(["demo", "--set", "precision=bfloat16"]) == 0
+    assert seen == {"agent": {**seen["agent"], "precision": "bfloat16"},
+                    "curve_agent": {**seen["curve_agent"], "precision": "auto"}, "demo": "bfloat16"}
+    assert main(["experiment", "changing-partners", "--budget", "smoke"]) == 0
+    assert "precision" not in seen["agent"]  # the budget's own: float32
+
+
 def test_auto_falls_back_to_float32_where_the_probe_says_unsupported(monkeypatch):
     monkeypatch.setattr(precision_module, "fast_bfloat16", lambda device="cpu": False)
     assert Agent("circle", "sac", seed=0, precision="auto", **TINY).precision == "float32"

@@ -43,18 +43,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--arm-epsilon", type=float, default=defaults.arm_epsilon,
                         help=f"transfer with --policy-arm: probability of an arm at random (default "
                              f"{defaults.arm_epsilon:g})")
+    parser.add_argument("--set", nargs="+", metavar="KEY=VALUE",
+                        help="precision=float32, bfloat16 or auto: the adaptation's updates (default: the run's)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def run(args: argparse.Namespace) -> int:
     from rili.agents import Agent
     from rili.agents.adapt import METHODS, adapt
+    from rili.commands.train import precision_set
 
     if args.method not in METHODS:
         raise ValueError(f"unknown method {args.method!r}; accepted: {', '.join(METHODS)}")
     from rili.pretrained import PREFIX
 
-    agent = Agent.load(args.run)
+    agent = Agent.load(args.run, precision=precision_set(args.set, "adapt"))
     run_path = Path(args.run)
     run_dir = run_path if run_path.is_dir() else run_path.parent
     if args.run.startswith(PREFIX):  # a shipped model: its adaptations go to ./runs, not into the package

@@ -27,14 +27,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="train at most S seeds of one training together, as a population in one batched "
                              "update (default: all the seeds; 1: each alone)")
     parser.add_argument("--env", nargs="+", metavar="ENV", help="learning-curves only: circle, driving, robot, tower")
+    parser.add_argument("--set", nargs="+", metavar="KEY=VALUE",
+                        help="precision=float32, bfloat16 or auto: every training's updates (default float32)")
 
 
 def run(args: argparse.Namespace) -> int:
+    from rili.commands.train import precision_set
     from rili.experiments import run_experiment
 
+    precision = precision_set(args.set, "experiment")
     command = "rili " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:] else ""
     paths = run_experiment(args.name, budget=args.budget, seeds=args.seeds, jobs=args.jobs,
                            ray_address=args.ray_address, out=args.out, runs=args.runs, command=command,
-                           recipe=args.recipe, envs=args.env, population_size=args.population_size)
+                           recipe=args.recipe, envs=args.env, population_size=args.population_size,
+                           precision=precision)
     print(f"{args.name}: wrote {paths['csv']}, {paths['stats']} and the figure beside them")
     return 0

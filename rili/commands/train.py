@@ -56,6 +56,19 @@ def overrides(pairs: Sequence[str] | None) -> dict[str, Any]:
     return out
 
 
+def precision_set(pairs: Sequence[str] | None, command: str) -> str | None:
+    """The ``--set precision=...`` of a command that trains an agent whose other parameters are not its to set
+    (``adapt``, ``experiment``, ``demo``): the precision asked for (checked now, so a bad one is one line), or None."""
+    from rili.agents.precision import check_precision
+
+    config = overrides(pairs)
+    other = sorted(set(config) - {"precision"})
+    if other:
+        raise CLIError(f"{command}'s --set takes precision only (e.g. --set precision=bfloat16), "
+                       f"got {', '.join(other)}")
+    return check_precision(config["precision"]) if "precision" in config else None
+
+
 def agent_config(args: argparse.Namespace) -> dict[str, Any]:
     """The agent's overrides: ``--set``, ``--device`` and ``--recipe`` (each refused if it contradicts
     ``--set device=`` or ``--set recipe=``)."""
@@ -86,6 +99,8 @@ def run(args: argparse.Namespace) -> int:
         raise CLIError("give --seed or --seeds, not both")
     if args.resume and args.seeds is not None:
         raise CLIError("--resume continues the run's own seeds: drop --seeds")
+    if args.resume and args.set:
+        raise CLIError("--resume continues the run's own configuration (run.json): drop --set")
     if args.resume and (Path(args.resume) / POPULATION_FILE).exists():
         return _resume_population(args)
     if args.seeds is not None:

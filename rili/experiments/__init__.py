@@ -31,14 +31,16 @@ def run_experiment(name: str, budget: str = "quick", seeds: int | None = None, j
                    ray_address: str | None = None, out: str | os.PathLike | None = None,
                    runs: str | os.PathLike | None = None, command: str = "",
                    recipe: Sequence[str] | str | None = None, envs: Sequence[str] | None = None,
-                   population_size: int | None = None) -> dict[str, Any]:
+                   population_size: int | None = None, precision: str | None = None) -> dict[str, Any]:
     """Run (or finish) experiment ``name`` at ``budget``; returns the paths written.
 
     ``out`` defaults to ``results/<budget>/<name>``, ``runs`` (the trainings, shared by the
     experiments) to ``<out>/../runs``. ``seeds`` defaults to the budget's. ``recipe``: the training
     recipe of every agent (default: :data:`~rili.agents.config.DEFAULT_RECIPE`); ``learning-curves``
     takes several and ``envs`` (default: Circle). ``population_size``: the most seeds of one
-    training trained together as a population (default: all; 1: every training alone).
+    training trained together as a population (default: all; 1: every training alone). ``precision``: every
+    agent's (:class:`~rili.agents.config.AgentConfig`; None: the budget's, float32). It is part of each training's
+    configuration, so trainings of another precision in ``runs`` are not reused (an error names them).
     """
     from rili.agents.config import DEFAULT_RECIPE, RECIPES
     from rili.experiments import changing_partners, learning_curves, new_partner, user_study
@@ -55,6 +57,12 @@ def run_experiment(name: str, budget: str = "quick", seeds: int | None = None, j
     if name != "learning-curves" and len(recipes) > 1:
         raise ValueError(f"{name} trains under one recipe; several are for learning-curves")
     b = get_budget(budget)
+    if precision is not None:
+        from rili.agents.precision import check_precision
+
+        precision = check_precision(precision)
+        b = dataclasses.replace(b, agent={**b.agent, "precision": precision},
+                                curve_agent={**b.curve_agent, "precision": precision})
     n_seeds = b.seeds if seeds is None else int(seeds)
     if n_seeds < 1:
         raise ValueError(f"--seeds must be at least 1, got {n_seeds}")
