@@ -20,6 +20,13 @@ It prints one table:
   to the time of its updates alone;
 - **memory**: peak RSS of a process holding an agent with a buffer of 30 000 interactions
   (filled with synthetic ones), and the part of it the agent and buffer add;
+- **precision**: the dense 500 x 256 x 256 matmul's GFLOP/s in float32 and in bfloat16, which bfloat16
+  instructions the CPU has (or the GPU's compute capability) and what ``precision=auto`` resolves to here; the
+  update of RILI at the paper's and at the default recipe's sizes under ``precision=float32`` and ``bfloat16``
+  (interleaved), each against the floor at the fastest matmul precision the machine has (the update's FLOPs over
+  the faster of the two matmuls); and a policy step (``Agent.predict``) in float32 and under bfloat16 autocast.
+  On a CPU without AVX512-BF16 or AMX, bfloat16 is converted in software and is slower: the table says so
+  (``--only-precision``: this table alone);
 - **population** (``--population 1 2 4 8 16``): ms per member of one batched update of a
   :class:`~rili.agents.Population` of S RILI agents at the same sizes, for each S and each of
   ``--population-threads``, against the same floor per member and against one agent alone
@@ -154,9 +161,10 @@ def time_updates(agent: Agent, n: int) -> float:
     return (time.perf_counter() - start) / n
 
 
-def dense_matmul_seconds(n: int = 50, m: int = 500, k: int = 256, p: int = 256) -> float:
-    """Seconds per dense (m x k) @ (k x p) float32 matmul: the best of 3 timed runs of ``n``."""
-    a, b, out = (torch.randn(*shape, device=DEVICE) for shape in ((m, k), (k, p), (m, p)))
+def dense_matmul_seconds(n: int = 50, m: int = 500, k: int = 256, p: int = 256,
+                         dtype: torch.dtype = torch.float32) -> float:
+    """Seconds per dense (m x k) @ (k x p) matmul in ``dtype``: the best of 3 timed runs of ``n``."""
+    a, b, out = (torch.randn(*shape, device=DEVICE, dtype=dtype) for shape in ((m, k), (k, p), (m, p)))
     for _ in range(5):
         torch.mm(a, b, out=out)
     best = float("inf")
@@ -270,6 +278,81 @@ def bench_updates(repeats: int, per_repeat: int, baseline: str | None = None) ->
             out["algorithms"][name]["over_baseline"] = median(
                 [t / b for t, b in zip(samples[name], samples[before])])
             out["algorithms"][before]["over_baseline"] = 1.0
+    return out
+
+
+PRECISIONS = {"float32": torch.float32, "bfloat16": torch.bfloat16}
+
+
+def bf16_hardware() -> dict:
+    """What the machine has for bfloat16: the CPU's vector capability and bf16 flags (or the GPU's compute
+    capability), and what ``precision=auto`` resolves to on ``DEVICE``."""
+    from rili.agents.precision import FAST_BF16_CPU_FLAGS, cpu_flags, resolve_precision
+
+    flags = cpu_flags()
+    out = {"cpu_capability": torch.backends.cpu.get_cpu_capability(),
+           "cpu_bf16_flags": None if flags is None else sorted(set(FAST_BF16_CPU_FLAGS) & flags),
+           "auto": resolve_precision("auto", DEVICE)}
+    if DEVICE.startswith("cuda"):
+        out["cuda_capability"] = ".".join(map(str, torch.cuda.get_device_capability(DEVICE)))
+    return out
+
+
+def time_predict(agent: Agent, bf16: bool, n: int = 200) -> float:
+    """Seconds per policy step (``Agent.predict``, sampled), in float32 or under bfloat16 autocast."""
+    obs, info = agent.reset()
+    z = agent.next_latent(info)
+    sync()
+    start = time.perf_counter()
+    with torch.autocast(torch.device(DEVICE).type, dtype=torch.bfloat16, enabled=bf16):
+        for _ in range(n):
+            agent.predict(obs, 1, z, deterministic=False)
+    sync()
+    return (time.perf_counter() - start) / n
+
+
+def bench_precision(repeats: int, per_repeat: int) -> dict:
+    """The update under each precision against the floor at the fastest matmul precision, all interleaved: in each
+    repeat both matmuls, then every (sizes, precision) update, then a policy step in each."""
+    rows = {"rili": PAPER_SIZES, DEFAULT_RILI: None}
+    try:
+        agents = {(name, precision): make_agent("rili", sizes=sizes, precision=precision)
+                  for name, sizes in rows.items() for precision in PRECISIONS}
+    except (TypeError, ValueError) as exc:  # a --root from before the precision option
+        return {"skipped": str(exc)}
+    for agent in agents.values():
+        time_updates(agent, 5)
+    flops = {name: update_flops(agents[(name, "float32")]) for name in rows}
+    mm_flops = 2 * 500 * 256 * 256
+    mm = {precision: [] for precision in PRECISIONS}
+    updates: dict[tuple, list] = {key: [] for key in agents}
+    act = {precision: [] for precision in PRECISIONS}
+    actor = agents[(DEFAULT_RILI, "float32")]
+    for precision in PRECISIONS:
+        time_predict(actor, precision == "bfloat16", 20)
+    for _ in range(repeats):
+        for precision, dtype in PRECISIONS.items():
+            mm[precision].append(dense_matmul_seconds(dtype=dtype))
+        for key, agent in agents.items():
+            updates[key].append(time_updates(agent, per_repeat))
+        for precision in PRECISIONS:
+            act[precision].append(time_predict(actor, precision == "bfloat16"))
+    gflops = {precision: mm_flops / median(mm[precision]) / 1e9 for precision in PRECISIONS}
+    fastest = max(gflops, key=gflops.get)
+    out = {"hardware": bf16_hardware(), "matmul_gflops": gflops, "fastest": fastest,
+           "bf16_matmul_over_f32": gflops["bfloat16"] / gflops["float32"],
+           "act_us": {precision: median(act[precision]) * 1e6 for precision in PRECISIONS},
+           "act_bf16_over_f32": median([b / f for b, f in zip(act["bfloat16"], act["float32"])]), "rows": {}}
+    for name in rows:
+        floors = [flops[name] / (mm_flops / t) for t in mm[fastest]]  # this repeat's floor at the fastest precision
+        row = {"gflop_per_update": flops[name] / 1e9, "floor_ms": median(floors) * 1e3}
+        for precision in PRECISIONS:
+            samples = updates[(name, precision)]
+            row[f"{precision}_ms"] = median(samples) * 1e3
+            row[f"{precision}_over_floor"] = median([t / f for t, f in zip(samples, floors)])
+        row["bf16_over_f32"] = median([b / f for b, f in zip(updates[(name, "bfloat16")],
+                                                             updates[(name, "float32")])])
+        out["rows"][name] = row
     return out
 
 
@@ -478,12 +561,43 @@ def population_table(result: dict) -> str:
     return "\n".join(lines)
 
 
+def precision_table(result: dict) -> str:
+    p = result["precision"]
+    if "skipped" in p:
+        return f"\nprecision: skipped ({p['skipped']})"
+    hw, g = p["hardware"], p["matmul_gflops"]
+    where = (f"GPU compute capability {hw['cuda_capability']}" if "cuda_capability" in hw else
+             f"CPU {hw['cpu_capability']}, bf16 instructions: "
+             f"{', '.join(hw['cpu_bf16_flags']) if hw['cpu_bf16_flags'] else 'none (no avx512_bf16, no amx_bf16)'}"
+             if hw["cpu_bf16_flags"] is not None else f"CPU {hw['cpu_capability']}, flags unknown")
+    lines = ["", f"precision ({where}; precision=auto resolves to {hw['auto']})",
+             f"  dense 500x256x256 matmul: float32 {g['float32']:.0f} GFLOP/s, bfloat16 {g['bfloat16']:.0f} GFLOP/s "
+             f"({p['bf16_matmul_over_f32']:.2f}x); the fastest, {p['fastest']}, sets the floor"]
+    if p["fastest"] == "float32":
+        lines.append("  bfloat16 is slower than float32 here (converted in software): the floor is float32's, and "
+                     "bfloat16 updates can only lose")
+    lines.append(f"  {'update (Circle, paper sizes)':<28}{'GFLOP':>7}{'floor ms':>10}{'float32 ms':>12}{'/floor':>8}"
+                 f"{'bfloat16 ms':>13}{'/floor':>8}{'bf16/f32':>10}")
+    for name, r in p["rows"].items():
+        lines.append(f"  {name:<28}{r['gflop_per_update']:7.3f}{r['floor_ms']:10.2f}{r['float32_ms']:12.2f}"
+                     f"{r['float32_over_floor']:8.2f}{r['bfloat16_ms']:13.2f}{r['bfloat16_over_floor']:8.2f}"
+                     f"{r['bf16_over_f32']:10.2f}")
+    a = p["act_us"]
+    lines.append(f"  policy step (Agent.predict, one row): float32 {a['float32']:.0f} us, under bfloat16 autocast "
+                 f"{a['bfloat16']:.0f} us ({p['act_bf16_over_f32']:.2f}x): acting stays float32")
+    return "\n".join(lines)
+
+
+def header(result: dict) -> str:
+    return (f"rili update speed - torch {result['torch']} on {result.get('device', 'cpu')}, "
+            f"{result['threads']} thread(s) "
+            f"(OpenMP wait {result.get('omp_wait_policy', '?')}), "
+            f"{result['cpus']} CPUs, load average {result['load_before']:.1f} -> {result['load_after']:.1f}")
+
+
 def table(result: dict) -> str:
-    lines = [f"rili update speed - torch {result['torch']} on {result.get('device', 'cpu')}, "
-             f"{result['threads']} thread(s) "
-             f"(OpenMP wait {result.get('omp_wait_policy', '?')}), "
-             f"{result['cpus']} CPUs, load average {result['load_before']:.1f} -> {result['load_after']:.1f}",
-             f"dense 500x256x256 matmul: {result['updates']['matmul_gflops']:.0f} GFLOP/s", "",
+    lines = [header(result),
+             f"dense 500x256x256 float32 matmul: {result['updates']['matmul_gflops']:.0f} GFLOP/s", "",
              "update (Circle, paper sizes)  ms/update  (min)  GFLOP  floor ms  ours/floor  (min)  "
              "matmul-replay ms  ours/replay  vs baseline"]
     for name, r in result["updates"]["algorithms"].items():
@@ -514,6 +628,8 @@ def table(result: dict) -> str:
             else:
                 lines.append(f"  {env:<47}{r['peak_rss_mb']:11.0f}{r['agent_and_buffer_mb']:17.1f}"
                              f"{r['buffer_tensors_mb']:19.1f}")
+    if result.get("precision"):
+        lines.append(precision_table(result))
     return "\n".join(lines)
 
 
@@ -534,6 +650,7 @@ def main(argv=None) -> dict:
     parser.add_argument("--population-threads", type=int, nargs="+", default=[1, 2], metavar="T",
                         help="thread counts of the population table (default 1 2)")
     parser.add_argument("--only-population", action="store_true", help="skip everything but the population table")
+    parser.add_argument("--only-precision", action="store_true", help="skip everything but the precision table")
     parser.add_argument("--memory-child", help=argparse.SUPPRESS)
     parser.add_argument("--population-memory-child", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -552,11 +669,13 @@ def main(argv=None) -> dict:
     result = {"torch": torch.__version__, "device": DEVICE, "threads": torch.get_num_threads(), "cpus": os.cpu_count(),
               "omp_wait_policy": WAIT_POLICY, "root": ROOT,
               "machine": platform.processor() or platform.machine(), "load_before": os.getloadavg()[0]}
-    if not args.only_population:
+    if not (args.only_population or args.only_precision):
         result["updates"] = bench_updates(repeats, per_repeat, args.baseline)
         result["baseline"] = args.baseline
         result["loop"] = bench_loop(loop_repeats)
         result["memory"] = {} if args.no_memory else bench_memory(args.threads)
+    if not args.only_population:
+        result["precision"] = bench_precision(repeats, per_repeat)
     if args.population:
         size, many, interactions, training_repeats = (2, 2, 2, 2) if args.quick else (4, 10, 30, 3)
         result["population"] = {
@@ -570,9 +689,12 @@ def main(argv=None) -> dict:
                                    "--root", ROOT], capture_output=True, text=True, check=True)
             result["population"]["memory"] = json.loads(proc.stdout.strip().splitlines()[-1])
     result["load_after"] = os.getloadavg()[0]
-    print(table(result) if not args.only_population else
-          f"rili population speed - torch {result['torch']} on {DEVICE}, {result['cpus']} CPUs ({result['machine']}), "
-          f"load average {result['load_before']:.1f} -> {result['load_after']:.1f}")
+    if args.only_precision:
+        print(header(result) + precision_table(result))
+    else:
+        print(table(result) if not args.only_population else
+              f"rili population speed - torch {result['torch']} on {DEVICE}, {result['cpus']} CPUs "
+              f"({result['machine']}), load average {result['load_before']:.1f} -> {result['load_after']:.1f}")
     if args.population:
         print(population_table(result))
     if args.json:

@@ -288,3 +288,25 @@ def test_a_population_trains_a_few_steps_in_bfloat16():
     assert all(v.dtype == torch.float32 and torch.isfinite(v).all() for v in population.params.values())
     for net in ("actor", "critic", "encoder", "decoder"):
         assert any(not torch.equal(start[k], v) for k, v in population.params.items() if k.startswith(f"nets.{net}."))
+
+
+@pytest.mark.slow
+def test_the_speed_benchmark_reports_both_precisions_against_the_fastest_matmul(tmp_path):
+    """benchmarks/update_speed.py --only-precision at its smallest: both matmuls, the floor at the faster one."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "update_speed.py"
+    out = tmp_path / "precision.json"
+    printed = subprocess.run([sys.executable, str(script), "--quick", "--only-precision", "--threads", "1", "--json",
+                              str(out)], check=True, capture_output=True, text=True, timeout=600).stdout
+    result = json.loads(out.read_text())["precision"]
+    gflops = result["matmul_gflops"]
+    assert set(gflops) == {"float32", "bfloat16"} and min(gflops.values()) > 0
+    assert result["fastest"] == max(gflops, key=gflops.get)
+    assert result["hardware"]["auto"] == precision_module.resolve_precision("auto")
+    for row in result["rows"].values():
+        assert row["gflop_per_update"] > 0.5 and row["floor_ms"] > 0
+        assert row["float32_over_floor"] > 1.0 and row["bfloat16_over_floor"] > 1.0  # no update beats the floor
+    assert "precision (" in printed and "sets the floor" in printed and "acting stays float32" in printed
