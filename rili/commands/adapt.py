@@ -46,6 +46,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--arm-epsilon", type=float, default=defaults.arm_epsilon,
                         help=f"transfer with --policy-arm: probability of an arm at random (default "
                              f"{defaults.arm_epsilon:g})")
+    parser.add_argument("--set", nargs="+", metavar="KEY=VALUE",
+                        help="precision=float32, bfloat16 or auto: the adaptation's updates (default: the run's)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     # The transfer options default to None here, so that one given with another method is seen and refused;
     # Transfer fills in TransferConfig's defaults for those not given.
@@ -56,6 +58,7 @@ def run(args: argparse.Namespace) -> int:
     from rili.agents import Agent
     from rili.agents.adapt import METHODS, adapt
     from rili.agents.transfer import TransferConfig
+    from rili.commands.train import precision_set
 
     if args.method not in METHODS:
         raise ValueError(f"unknown method {args.method!r}; accepted: {', '.join(METHODS)}")
@@ -70,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
     TransferConfig.make(**options)  # refused here, before the agent loads, if out of range
     from rili.pretrained import PREFIX
 
-    agent = Agent.load(args.run)
+    agent = Agent.load(args.run, precision=precision_set(args.set, "adapt"))
     run_path = Path(args.run)
     run_dir = run_path if run_path.is_dir() else run_path.parent
     if args.run.startswith(PREFIX):  # a shipped model: its adaptations go to ./runs, not into the package
