@@ -39,7 +39,7 @@ def main() -> None:
     buffer = agent.buffer
     w = buffer.sample(args.windows, agent.config.history, np.random.default_rng(0))
     with torch.no_grad():
-        z = agent.policy_encoder(w.history.to(agent.device)).cpu().numpy()
+        z = agent.encoder(w.history.to(agent.device)).cpu().numpy()
     types = buffer.partners[w.index.numpy() % buffer.capacity].numpy()
     strategy, next_strategy = w.strategy.numpy(), w.next_strategy.numpy()
     outside = (np.linalg.norm(w.next_obs[:, -1, :2].numpy(), axis=1) > 1).astype(float)[:, None]

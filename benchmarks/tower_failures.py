@@ -1,15 +1,13 @@
 """Why a trained Tower agent fails a builder: what its buffer holds, what it believes, what it pushes.
 
     python benchmarks/recipe_screen.py tower rili 3000 --seed 3 --recipe default --save tower-s3.pt
-    python benchmarks/tower_failures.py tower-s3.pt [--candidates 64 1024] [--orders]
+    python benchmarks/tower_failures.py tower-s3.pt [--orders]
 
 prints, per trained builder: the training interactions with it in the agent's buffer and how many built the
 target tower (reward 0); then, from an evaluation as ``rili evaluate`` plays it (mean action, no switching, 190
 interactions, seed 12345), its mean cost, the types its belief ranks first after the first 10 interactions, and the
 orders it pushes (blocks from closest to farthest, whether every gap exceeds the builder's closeness, the cost).
-With ``--candidates N ...`` it evaluates again acting with the best of the policy's action and N uniform ones by its
-critics (``action_candidates``), without training: whether the critic already knows a better order. With
-``--orders`` it ranks the 24 push orders (spaced 0.3 apart) for each builder, under the belief after 60 evaluation
+With ``--orders`` it ranks the 24 push orders (spaced 0.3 apart) for each builder, under the belief after 60 evaluation
 interactions, by the critics and by the decoder's type heads weighted by that belief: where the order that builds the
 target tower stands, and the true reward of each one's first choice.
 """
@@ -32,7 +30,6 @@ EVAL_SEED, EVAL_INTERACTIONS, SETTLE = 12345, 190, 10
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("checkpoint")
-    parser.add_argument("--candidates", type=int, nargs="*", default=[])
     parser.add_argument("--orders", action="store_true", help="rank the 24 push orders by critics and decoder")
     args = parser.parse_args()
     agent = Agent.load(args.checkpoint)
@@ -55,11 +52,6 @@ def main() -> None:
         first = collections.Counter(beliefs.argmax(-1).tolist()).most_common(3)
         print(f"{partner:13s} cost {np.mean(result['costs']):6.1f}  belief's first type {dict(first)}  "
               f"pushes (order, spaced, cost): {orders.most_common(3)}")
-    for count in args.candidates:
-        agent.config.action_candidates = count
-        costs = {p: round(r["mean_cost"], 1) for p, r in
-                 agent.evaluate(interactions=EVAL_INTERACTIONS, seed=EVAL_SEED).items()}
-        print(f"with {count} candidate actions: {costs}")
     if args.orders:
         rank_orders(agent)
 

@@ -1,7 +1,6 @@
 """The agent: buffer windows, networks, losses, the cross-interaction target, checkpoints, resume."""
 
 import copy
-import dataclasses
 
 import numpy as np
 import pytest
@@ -60,32 +59,6 @@ def test_ring_buffer_never_mixes_overwritten_history():
         for j in range(4):
             src = i - 4 + j
             assert w.history[b, j, -1] == (src if src >= 15 else 0.0)
-
-
-def test_prioritised_replay_draws_in_proportion_to_priority_and_weights_undo_the_skew():
-    buf = InteractionBuffer(100, horizon=2, obs_dim=1, act_dim=1, strategy_dim=2)
-    fill_buffer(buf, 40, stream_breaks={20})
-    assert torch.all(buf.priorities[:40] == 1.0)  # each new interaction enters at the highest priority so far
-    buf.update_priorities(torch.arange(40), torch.full((40,), 0.999))
-    buf.update_priorities(torch.tensor([5]), torch.tensor([8.999]))  # + the floor of 0.001: 9 against 1
-    fill_buffer(buf, 1)  # the 41st enters at 9, the highest so far
-    assert buf.priorities[40] == pytest.approx(9.0)
-    buf.update_priorities(torch.tensor([40]), torch.tensor([0.999]))
-    w = buf.sample(20_000, k=2, rng=np.random.default_rng(0), priority=1.0, correction=1.0)
-    n = w.index.numpy()
-    assert not np.any(np.isin(n, [19, 40])), "the last interaction of a stream has no successor"
-    # 39 interactions may be drawn (0-39 but 19), one at 9 and 38 at 1: index 5 is drawn 9 / 47 of the time (about
-    # 0.003 the standard error of 20 000 draws), another 1 / 47.
-    assert abs(np.mean(n == 5) - 9 / 47) < 0.012 and abs(np.mean(n == 6) - 1 / 47) < 0.005
-    # Importance weights (39 P)^-1 scaled to the largest: 1 for the ordinary ones, 1/9 for index 5.
-    torch.testing.assert_close(w.weights[n == 5], torch.full((int(np.sum(n == 5)),), 1 / 9))
-    assert torch.all(w.weights[n != 5] == 1.0)
-    # A priority's power: 0.5 halves the skew's exponent (3 against 1).
-    w = buf.sample(20_000, k=2, rng=np.random.default_rng(1), priority=0.5, correction=0.0)
-    assert abs(np.mean(w.index.numpy() == 5) - 3 / 41) < 0.01 and torch.all(w.weights == 1.0)
-    restored = InteractionBuffer(100, horizon=2, obs_dim=1, act_dim=1, strategy_dim=2)
-    restored.load_state_dict(buf.state_dict())
-    assert torch.equal(restored.priorities, buf.priorities)
 
 
 def test_buffer_of_30000_interactions_is_small():
@@ -199,10 +172,7 @@ def test_every_algorithm_is_a_configuration_of_one_agent():
 @pytest.mark.parametrize("bad, match", [
     ({"gamma": 1.5}, "gamma"), ({"batch_size": 0}, "batch_size"), ({"history": 0}, "history"),
     ({"latent": "psychic"}, "latent must be one of"), ({"bogus": 1}, "unknown agent parameter"),
-    ({"device": "tpu"}, "device"), ({"replay_priority": -1}, "replay_priority"),
-    ({"replay_priority_correction": 2}, "replay_priority_correction"),
-    ({"replay_priority": 0.6, "balanced_types": True}, "two ways to draw a batch"),
-    ({"reset_at": [0]}, "reset_at"), ({"reset_at": "soon"}, "reset_at"), ({"reset_at": [1.5]}, "reset_at"),
+    ({"device": "tpu"}, "device"),
 ])
 def test_impossible_config_values_are_refused(bad, match):
     with pytest.raises(ValueError, match=match):
@@ -281,75 +251,6 @@ def test_critic_target_crosses_the_interaction_boundary_with_the_next_latent():
     torch.testing.assert_close(x_next[:, -1, :d], w.next_first_obs)
     assert torch.all(x_next[:, -1, d] == 0)
     torch.testing.assert_close(x_next[:, -1, d + 1:], w.next_strategy)
-
-
-def test_a_reset_gives_the_actor_and_critics_fresh_weights_and_keeps_the_buffer_and_latent():
-    """reset_at: at that interaction the SAC networks start afresh (the critic's target equal to the critic, Adam's
-    moments gone, the temperature back at alpha); the buffer, the encoder and the decoder are untouched; and the
-    fresh weights are a function of the seed and the count, so two agents of one seed reset alike."""
-    agent = Agent("circle", "rili", seed=0, reset_at=[8], **TINY)
-    agent.learn(7, progress=False)
-    before = {name: {k: v.clone() for k, v in module.state_dict().items()} for name, module in agent.modules().items()
-              if isinstance(module, torch.nn.Module)}
-    stored, updates, config = agent.buffer.total, agent.updates_done, agent.config
-    # look at the reset itself, before any update moves the weights again
-    agent.config = dataclasses.replace(config, updates_per_step=0, min_updates_per_interaction=0)
-    agent.learn(1, progress=False)
-    assert agent.buffer.total == stored + 1 and agent.updates_done == updates
-    for name in ("actor", "critic"):
-        now = getattr(agent, name).state_dict()
-        assert all(not torch.equal(now[k], before[name][k]) for k in now if now[k].dtype.is_floating_point
-                   and now[k].numel() > 1 and k not in ("scale", "center"))
-    assert all(torch.equal(a, b) for a, b in zip(agent.critic_target.parameters(), agent.critic.parameters()))
-    for name in ("encoder", "decoder"):
-        assert all(torch.equal(v, before[name][k]) for k, v in getattr(agent, name).state_dict().items())
-    assert not agent.critic_opt.state and not agent.actor_opt.state and not agent.alpha_opt.state
-    assert agent.log_alpha.item() == pytest.approx(np.log(agent.config.alpha))
-    twin = Agent("circle", "rili", seed=0, reset_at=[8], **TINY)
-    twin.learn(7, progress=False)
-    twin.config = agent.config
-    twin.learn(1, progress=False)
-    assert all(torch.equal(a, b) for a, b in zip(twin.actor.parameters(), agent.actor.parameters()))
-    # Training goes on from there: Adam's moments start again from the fresh weights.
-    agent.config = config
-    agent.learn(2, progress=False)
-    assert agent.updates_done > updates and agent.critic_opt.state
-
-
-def test_prioritised_replay_weights_the_critics_errors_and_stores_them_as_priorities():
-    """The critic's loss is each transition's squared error times its window's importance weight, and after the
-    update each drawn interaction's priority is its steps' mean absolute error (plus the floor)."""
-    agent = Agent("circle", "oracle", seed=0, replay_priority=0.6, **TINY)
-    agent.learn(6, progress=False)
-    seen = {}
-    sample, loss = agent.buffer.sample, agent.critic_loss
-
-    def capture_sample(*args, **kwargs):
-        seen["w"] = sample(*args, **kwargs)
-        return seen["w"]
-
-    def capture_loss(*args):
-        seen["args"] = args
-        seen["out"] = loss(*args)
-        return seen["out"]
-
-    agent.buffer.sample, agent.critic_loss = capture_sample, capture_loss
-    agent.update()
-    w, (x, a, x_next, rewards, noise_next, alpha, weights) = seen["w"], seen["args"]
-    h = agent.horizon
-    assert weights.shape == (len(w.index) * h,) and torch.equal(weights.view(-1, h)[:, 0], w.weights)
-    assert float(w.weights.max()) == 1.0 and float(w.weights.min()) < 1.0  # priorities differ by now
-    with torch.no_grad():  # the networks have stepped since: redo the loss with and without the weights
-        plain, errors = loss(x, a, x_next, rewards, noise_next, alpha)
-        weighted, errors_again = loss(x, a, x_next, rewards, noise_next, alpha, weights)
-        assert torch.equal(loss(x, a, x_next, rewards, noise_next, alpha, torch.ones_like(weights))[0], plain)
-    torch.testing.assert_close(errors, errors_again)
-    assert float(weighted) < float(plain)  # weights <= 1, some below
-    # Each drawn interaction's priority is its steps' mean error (one of them, where it was drawn twice).
-    expected = seen["out"][1].view(-1, h).mean(-1).double() + 1e-3
-    stored = agent.buffer.priorities[w.index % agent.buffer.capacity]
-    for i, n in enumerate(w.index.tolist()):
-        assert torch.isclose(stored[i], expected[w.index == n]).any()
 
 
 # ------------------------------------------------------------ checkpoints
@@ -485,95 +386,24 @@ def test_random_interactions_are_drawn_per_interaction_after_warmup():
         make_config("rili", random_interactions=1.5)
 
 
-def test_random_when_failing_plays_at_random_only_after_an_interaction_worse_than_the_recent_mean():
-    """``random_when_failing``: the random interactions follow only an interaction whose reward fell below the
-    mean of the last 100 (a partner the policy does not serve yet), never one at or above it."""
-    buf = InteractionBuffer(5, horizon=2, obs_dim=2, act_dim=1, strategy_dim=2, reward_scale=1.0)
-    fill_buffer(buf, 8)  # the buffer wraps: it keeps interactions 3 .. 7, each of reward 2 i
-    assert buf.newest_returns(3).tolist() == [10.0, 12.0, 14.0]
-    assert buf.newest_returns(100).tolist() == [6.0, 8.0, 10.0, 12.0, 14.0]
-
-    agent = Agent("tower", "oracle", seed=0, random_interactions=1.0, random_when_failing=True, **TINY)
-    obs, info = agent.reset()
-    for reward, expected in ((0.0, "sample"), (0.0, "sample"), (-400.0, "random"), (0.0, "sample"),
-                             (-200.0, "random"), (-100.0, "sample")):  # -100: above the six's mean, -117
-        record = agent.run_interaction(agent.env, obs, info, agent.next_latent(info))
-        record.rewards[:] = reward
-        agent.buffer.add(record)
-        agent.interactions_done = max(agent.interactions_done + 1, TINY["warmup"])
-        obs, info = agent.reset()
-        assert agent.training_policy() == expected, reward
-
-
-def test_balanced_types_draw_a_rare_type_as_often_as_a_common_one():
-    """``balanced_types``: a batch comes from a pool of BALANCE_POOL batches, each window weighted by one over how
-    many of the pool's windows the belief gives the same first type; without it, uniform (the buffer's own draw)."""
-    from rili.agents.agent import BALANCE_POOL
-
-    class Belief(torch.nn.Module):  # names type 1 for a window whose interaction n has reward 0, else type 0
-        def forward(self, window):
-            rare = (window[:, -1, -1] == 0).float()
-            return torch.stack([1 - rare, rare, torch.zeros_like(rare)], -1)
-
-    options = dict(TINY, latent_types=3, batch_size=20, buffer_size=1000)
-    counts = {}
-    for balanced in (False, True):
-        agent = Agent("tower", "rili", seed=0, balanced_types=balanced, **options)
-        obs, info = agent.reset()
-        for i in range(400):  # one interaction in ten built right (reward 0), the others -400
-            record = agent.run_interaction(agent.env, obs, info, agent.next_latent(info))
-            record.rewards[:] = 0.0 if i % 10 == 0 else -400.0
-            agent.buffer.add(record)
-            obs, info = agent.reset()
-        agent.encoder = Belief()
-        uniform = agent.buffer.sample(20, agent.config.history, np.random.default_rng(1))
-        agent.rng = np.random.default_rng(1)
-        batches = [agent.sample_windows() for _ in range(200)]
-        counts[balanced] = np.mean([(w.rewards[:, -1] == 0).float().mean() for w in batches])
-        if not balanced:
-            assert torch.equal(batches[0].index, uniform.index)  # the buffer's own draw, unchanged
-    assert 0.05 < counts[False] < 0.15  # about the stream's one in ten
-    # The pool of 80 holds about 8 rare windows, weighing as much as the 72 others together: a batch of 20 takes
-    # most of them (a third of the batch, measured 0.33), three times the stream's share.
-    assert BALANCE_POOL == 4 and 0.25 < counts[True] < 0.45
-
-
-def test_action_candidates_act_with_the_action_the_critics_value_most(tmp_path):
-    """``action_candidates``: the action is the one the critics value most among the policy's and N uniform ones,
-    a fixed set for the mean action (evaluation stays deterministic, a saved agent acts the same), fresh ones when
-    sampling."""
+def test_action_values_are_the_smaller_of_the_twin_critics_values():
+    """``action_values`` (benchmarks/tower_failures.py ranks orders by it): each action's value by the twin critics
+    at the policy's input, the smaller of the two."""
     target = torch.tensor([0.9, 0.1, 0.6, 0.3])
 
     class Prefers(torch.nn.Module):  # twin critics that value an action by its closeness to `target`
         def forward(self, x, a, grad_weights=True):
             return -(a - target).square().sum(-1).expand(2, -1) - torch.tensor([[0.0], [1.0]])
 
-    agent = Agent("tower", "oracle", seed=0, action_candidates=64, **TINY)
+    agent = Agent("tower", "oracle", seed=0, **TINY)
     obs, info = agent.reset()
     z = agent.next_latent(info)
     x = agent._policy_input(torch.as_tensor(obs, dtype=torch.float32), 0, z, 0.0)
-    mean = agent.actor.mean_action(x).detach()
-    agent.save(tmp_path / "a.pt")
-    np.testing.assert_array_equal(Agent.load(tmp_path / "a.pt").fixed_candidates().numpy(),
-                                  agent.fixed_candidates().numpy())
+    np.testing.assert_allclose(agent.predict(obs, 0, z), agent.actor.mean_action(x)[0].detach().numpy(), rtol=1e-6)
     agent.critic = Prefers()
-    options = torch.cat([mean, agent.fixed_candidates()])
-    nearest = options[(options - target).square().sum(-1).argmin()]
-    np.testing.assert_allclose(agent.predict(obs, 0, z), nearest.numpy(), rtol=1e-6)
+    options = torch.rand(16, 4)
     values = agent.action_values(obs, 0, z, options)  # the smaller of the twins' values: Prefers' second, -1
     np.testing.assert_allclose(values.numpy(), -(options - target).square().sum(-1).numpy() - 1.0, rtol=1e-6)
-    assert not np.allclose(agent.predict(obs, 0, z), mean[0].numpy())
-    assert agent.env.action_space.contains(agent.predict(obs, 0, z).astype(np.float32))
-    sampled = [agent.predict(obs, 0, z, deterministic=False) for _ in range(3)]
-    assert not np.allclose(sampled[0], sampled[1])  # fresh candidates for each sample
-    assert all(np.square(a - target.numpy()).sum() < 0.2 for a in sampled)  # and the best of them taken
-    plain = Agent("tower", "oracle", seed=0, **TINY)
-    obs, info = plain.reset()
-    z = plain.next_latent(info)
-    x = plain._policy_input(torch.as_tensor(obs, dtype=torch.float32), 0, z, 0.0)
-    np.testing.assert_allclose(plain.predict(obs, 0, z), plain.actor.mean_action(x)[0].detach().numpy(), rtol=1e-6)
-    with pytest.raises(ValueError, match="action_candidates must be >= 0"):
-        make_config("rili", action_candidates=-1)
 
 
 def test_begin_starts_a_new_stream_with_its_own_seed():
@@ -662,8 +492,8 @@ def test_a_rollout_returns_the_actions_it_played():
 
 @pytest.mark.slow
 def test_the_tower_failures_benchmark_reports_every_builder(tmp_path):
-    """benchmarks/tower_failures.py on a briefly trained Tower agent: the buffer, the evaluation, the candidate
-    actions and the orders' ranks, a line for every trained builder in each."""
+    """benchmarks/tower_failures.py on a briefly trained Tower agent: the buffer, the evaluation and the orders'
+    ranks, a line for every trained builder in each."""
     import subprocess
     import sys
     from pathlib import Path
@@ -671,10 +501,9 @@ def test_the_tower_failures_benchmark_reports_every_builder(tmp_path):
     agent = Agent("tower", "rili", seed=0, latent_types=4, **TINY).learn(12, progress=False)
     agent.save(tmp_path / "tower.pt")
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "tower_failures.py"
-    out = subprocess.run([sys.executable, str(script), str(tmp_path / "tower.pt"), "--candidates", "4", "--orders"],
+    out = subprocess.run([sys.executable, str(script), str(tmp_path / "tower.pt"), "--orders"],
                          check=True, capture_output=True, text=True, timeout=600).stdout
     for builder in agent.env.default_partners:
         lines = [line for line in out.splitlines() if line.startswith(builder)]
         assert len(lines) == 2 + (builder in agent.buffer.partner_names), out  # the buffer's (if met), evaluation's
         assert "cost" in lines[-2] and "ranks" in lines[-1] and "by the critics" in lines[-1]  # and the orders'
-    assert "with 4 candidate actions" in out

@@ -97,8 +97,6 @@ def test_impossible_values_are_clear_errors_and_types_apply_only_where_partners_
         make_config("rili", latent_types=-1)
     with pytest.raises(ValueError, match="latent_type_noise must be positive"):
         make_config("rili", latent_types=4, latent_type_noise=0.0)
-    slow = Agent("tower", "rili", latent_types=4, refine_latent=False, policy_encoder_tau=0.1, **TINY)
-    assert slow.policy_encoder is slow.encoder  # the belief has no weights for a slow copy to follow
     circle = Agent("circle", "rili", latent_types=4, refine_latent=True, **TINY)  # a position is no type
     assert not circle.types and circle.latent_size == circle.config.latent_dim and circle.encoder.refine is not None
     assert Agent("tower", "sac", latent_types=4, **TINY).latent_size == 0  # no latent: nothing to type
@@ -133,18 +131,3 @@ def test_the_belief_learns_which_builder_it_faces_from_random_pushes():
     assert error < constant - 0.05, (float(error), float(constant))
     with torch.no_grad():
         assert math.isfinite(float(agent.encoder.window_nll(w.window)))
-
-
-def test_the_type_heads_can_start_spread_over_the_rewards_seen():
-    agent = Agent("tower", "rili", latent_types=4, latent_type_spread=True, **TINY)
-    agent.learn(TINY["warmup"], progress=False)  # warmup: nothing due yet, the heads untouched
-    assert agent.updates_done == 0
-    agent.learn(1, progress=False)  # the first updates: spread just before them
-    n = agent.buffer.total
-    rewards = agent.buffer.rewards[:n] * agent.config.reward_scale
-    # the bias is the spread levels, moved only by the first few Adam steps (lr 1e-3 each)
-    levels = torch.linspace(float(rewards.min()), float(rewards.max()), 4)
-    assert float(rewards.min()) < float(rewards.max())
-    torch.testing.assert_close(agent.decoder.net[-1].bias.detach(), levels, atol=0.05, rtol=0)
-    plain = Agent("tower", "rili", latent_types=4, **TINY).learn(TINY["warmup"] + 1, progress=False)
-    assert float(plain.decoder.net[-1].bias.abs().max()) < 0.5  # without it: near the initial weights' scale

@@ -44,10 +44,8 @@ def test_each_member_trains_as_the_agent_alone_with_its_seed(algorithm):
 
 
 def test_a_population_of_one_is_the_ordinary_agent_and_options_carry_through():
-    options = dict(TINY, policy_encoder_tau=0.05, refine_latent=False, n_step=3, latent_weight_decay=0.01,
-                   critic_layer_norm=True, encoder_per_step=True, replay_priority=0.6, reset_at=[7],
-                   latent_dynamics_weight=0.3, fresh_history=0.3, fresh_partner=True,
-                   critic_fourier_features=4)
+    options = dict(TINY, refine_latent=False, critic_layer_norm=True, encoder_per_step=True,
+                   latent_dynamics_weight=0.3, fresh_history=0.3, fresh_partner=True)
     refined = dict(TINY, stability_weight=0.5, latent_dynamics_weight=0.3)  # default's refined latent, SILI's reward
     population = Population("circle", "rili", seeds=[5], **refined).learn(10, progress=False)
     alone = Agent("circle", "rili", seed=5, **refined).learn(10, progress=False)
@@ -55,17 +53,6 @@ def test_a_population_of_one_is_the_ordinary_agent_and_options_carry_through():
     population = Population("circle", "rili", seeds=[5], **options).learn(10, progress=False)
     alone = Agent("circle", "rili", seed=5, **options).learn(10, progress=False)
     assert max_difference(population.members[0], alone) < 1e-4
-
-
-def test_members_of_a_fourier_critic_each_keep_their_own_frequencies():
-    options = dict(TINY, critic_fourier_features=4)
-    population = Population("circle", "oracle", seeds=[1, 2], **options).learn(8, progress=False)
-    first, second = population.members
-    assert not torch.equal(first.critic.frequencies, second.critic.frequencies)
-    for member in population.members:
-        alone = Agent("circle", "oracle", seed=member.seed, **options).learn(8, progress=False)
-        assert torch.equal(member.critic.frequencies, alone.critic.frequencies)
-        assert member.updates_done == alone.updates_done > 0 and max_difference(member, alone) < 1e-4
 
 
 def test_a_population_predicts_the_partner_as_its_members_alone_would():
@@ -78,14 +65,9 @@ def test_a_population_predicts_the_partner_as_its_members_alone_would():
         assert max_difference(member, alone) < 1e-4
 
 
-@pytest.mark.parametrize("spread, balanced, priority", [(False, False, 0.0), (True, False, 0.0), (False, True, 0.0),
-                                                       (False, False, 0.6)])
-def test_a_population_of_type_beliefs_trains_as_its_members_alone_would(spread, balanced, priority):
-    """latent_types on Tower: the belief, computed from the decoder of types, under each member's weights
-    (with latent_type_spread, each member spreads its own heads, in its slice of the stacked weights; with
-    balanced_types, each member draws its batch by its own belief and random stream; with replay_priority, by
-    its own buffer's priorities, which its slice of the batched critic loss updates)."""
-    options = dict(TINY, latent_types=4, latent_type_spread=spread, balanced_types=balanced, replay_priority=priority)
+def test_a_population_of_type_beliefs_trains_as_its_members_alone_would():
+    """latent_types on Tower: the belief, computed from the decoder of types, under each member's weights."""
+    options = dict(TINY, latent_types=4)
     population = Population("tower", "rili", seeds=[1, 2], **options).learn(12, progress=False)
     for member in population.members:
         alone = Agent("tower", "rili", seed=member.seed, **options).learn(12, progress=False)

@@ -3,6 +3,7 @@
 import dataclasses
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -112,6 +113,70 @@ def test_a_key_added_after_a_save_keeps_the_behaviour_the_model_was_trained_with
         runs.check_run_dir(spec, run_dir)  # not the training today's default would continue
 
 
+# The options removed after 7c8dfa9 at their old defaults (off), as checkpoints and run.json files of then hold them.
+OLD_OFF = {"critic_fourier_features": 0, "critic_fourier_scale": 3.0, "n_step": 1, "policy_encoder_tau": None,
+           "latent_weight_decay": 0.0, "latent_type_spread": False, "balanced_types": False, "replay_priority": 0.0,
+           "replay_priority_correction": 0.4, "random_when_failing": False, "action_candidates": 0, "reset_at": []}
+
+
+def test_a_checkpoint_with_the_removed_options_off_loads_and_acts_as_saved(tmp_path):
+    from rili.agents.config import REMOVED_OPTIONS
+
+    assert set(OLD_OFF) == set(REMOVED_OPTIONS) and not set(OLD_OFF) & {f.name for f in dataclasses.fields(AgentConfig)}
+    agent = Agent("circle", "rili", **TINY)
+    agent.learn(TINY["warmup"] + 2, progress=False)
+    state = agent.state_dict()
+    state["config"] = {**state["config"], **OLD_OFF, "reset_at": ()}  # a tuple in a checkpoint, a list in JSON
+    state["buffer"] = {**state["buffer"], "priorities": torch.ones(agent.buffer.capacity, dtype=torch.float64)}
+    torch.save(state, tmp_path / "old.pt")
+    loaded = Agent.load(tmp_path / "old.pt")
+    assert loaded.config == agent.config and not hasattr(loaded.buffer, "priorities")
+    obs, info = loaded.reset()
+    z = loaded.next_latent(info)
+    agent.reset()
+    np.testing.assert_array_equal(loaded.predict(obs, 0, z), agent.predict(obs, 0, agent.next_latent(info)))
+    # a dependent option at another value did nothing where the option it acted through was off
+    torch.save({**state, "config": {**state["config"], "replay_priority_correction": 1.0}}, tmp_path / "dep.pt")
+    assert Agent.load(tmp_path / "dep.pt").config == agent.config
+
+    spec = runs.RunSpec(env="circle", algorithm="rili", seed=0, interactions=5, config=dict(TINY))
+    run_dir = tmp_path / "recorded"
+    run_dir.mkdir()
+    record = spec.record()
+    (run_dir / runs.RUN_FILE).write_text(json.dumps({**record, "config": {**record["config"], **OLD_OFF}}))
+    assert runs.read_run(run_dir).config == record["config"]
+    runs.check_run_dir(spec, run_dir)  # the same training: it may be continued
+
+
+@pytest.mark.parametrize("option, value", [("reset_at", [1500]), ("critic_fourier_features", 64), ("n_step", 3),
+                                           ("policy_encoder_tau", 0.05), ("replay_priority", 0.6),
+                                           ("critic_fourier_scale", 10.0)])
+def test_a_saved_run_that_used_a_removed_option_fails_to_load_naming_it(tmp_path, option, value):
+    from rili.agents.config import REMOVED_OPTIONS
+
+    agent = Agent("circle", "rili", **TINY)
+    state = agent.state_dict()
+    used = {option: value, **({"critic_fourier_features": 64} if option == "critic_fourier_scale" else {})}
+    state["config"] = {**state["config"], **OLD_OFF, **used}
+    torch.save(state, tmp_path / "old.pt")
+    named = ", ".join(f"{name}={used[name]!r}" for name in REMOVED_OPTIONS if name in used)  # in the table's order
+    kind = "options" if len(used) > 1 else "an option"
+    expected = f"^the saved configuration uses {re.escape(named)}, {kind} removed after commit 7c8dfa9; load it with " \
+               f"that commit's rili$"
+    with pytest.raises(ValueError, match=expected) as error:
+        Agent.load(tmp_path / "old.pt")
+    assert "\n" not in str(error.value)
+    spec = runs.RunSpec(env="circle", algorithm="rili", seed=0, interactions=5, config=dict(TINY))
+    run_dir = tmp_path / "recorded"
+    run_dir.mkdir()
+    record = spec.record()
+    (run_dir / runs.RUN_FILE).write_text(json.dumps({**record, "config": {**record["config"], **OLD_OFF, **used}}))
+    with pytest.raises(ValueError, match=expected):
+        runs.read_run(run_dir)
+    with pytest.raises(ValueError, match=f"unknown agent parameter.*\\({option}: removed after commit 7c8dfa9\\)"):
+        make_config("rili", **{option: value})
+
+
 def test_reward_feedback_shows_the_policy_the_previous_steps_reward(monkeypatch):
     agent = Agent("circle", "oracle", reward_feedback=True, **TINY)
     assert agent.actor.trunk[0].in_features == agent.obs_dim + 1 + 2 + 1
@@ -162,33 +227,6 @@ def test_a_layer_normed_critic_is_two_mlps_with_layer_norm():
     assert not torch.allclose(plain(x, a), q)
 
 
-def test_a_fourier_critic_also_reads_sin_and_cos_of_its_input_through_fixed_frequencies():
-    torch.manual_seed(0)
-    critic = TwinCritic(5, 2, 16, fourier_features=3, fourier_scale=2.0)
-    assert critic.frequencies.shape == (7, 3) and not critic.frequencies.requires_grad
-    x, a = torch.randn(7, 5), torch.randn(7, 2)
-    q = critic(x, a)
-    (w0, w1, w2), (b0, b1, b2) = critic.weights, critic.biases
-    xa = torch.cat([x, a], -1)
-    features = torch.cat([xa, torch.sin(xa @ critic.frequencies), torch.cos(xa @ critic.frequencies)], -1)
-    for e in range(2):
-        h = torch.relu(torch.relu(features @ w0[e] + b0[e]) @ w1[e] + b1[e])
-        torch.testing.assert_close(q[e], (h @ w2[e] + b2[e]).squeeze(-1))
-    # The frequencies are kept with the weights (a checkpoint, the target critics), and they matter.
-    copy = TwinCritic(5, 2, 16, fourier_features=3, fourier_scale=2.0)
-    assert not torch.allclose(copy(x, a), q)
-    copy.load_state_dict(critic.state_dict())
-    torch.testing.assert_close(copy(x, a), q)
-    copy.frequencies.mul_(2.0)
-    assert not torch.allclose(copy(x, a), q)
-    # Without them the critic is the plain one, with the same state_dict keys as before.
-    assert "frequencies" not in TwinCritic(5, 2, 16).state_dict()
-    with pytest.raises(ValueError, match="critic_fourier_features must be >= 0"):
-        make_config("oracle", critic_fourier_features=-1)
-    with pytest.raises(ValueError, match="critic_fourier_scale must be positive"):
-        make_config("oracle", critic_fourier_scale=0.0)
-
-
 def test_the_probe_reads_a_linear_latent_and_not_noise():
     rng = np.random.default_rng(0)
     strategies = rng.normal(size=(400, 2))
@@ -229,22 +267,6 @@ def test_training_logs_the_latent_probe(tmp_path, monkeypatch):
     sac = Agent("circle", "sac", **TINY)
     sac.learn(5, progress=False, log_dir=tmp_path / "sac")
     assert pd.read_csv(tmp_path / "sac" / "progress.csv")["latent_r2"].isna().all()
-
-
-def test_n_step_targets_on_a_hand_made_interaction():
-    from rili.agents.agent import n_step_targets
-
-    rewards = torch.tensor([[1.0, 2.0, 3.0, 4.0]])
-    v_next = torch.tensor([[10.0, 20.0, 30.0, 40.0]])  # the last: the next interaction's start
-    torch.testing.assert_close(n_step_targets(rewards, v_next, 0.5, 1), rewards + 0.5 * v_next)
-    # n = 2: 1 + .5 * 2 + .25 * 20; 2 + .5 * 3 + .25 * 30; 3 + .5 * 4 + .25 * 40; the last step only 4 + .5 * 40.
-    torch.testing.assert_close(n_step_targets(rewards, v_next, 0.5, 2), torch.tensor([[7.0, 11.0, 15.0, 24.0]]))
-    # n >= H: every step sums to the interaction's end and bootstraps into the next one's start.
-    torch.testing.assert_close(n_step_targets(rewards, v_next, 0.5, 10),
-                               torch.tensor([[1 + 1 + 0.75 + 0.5 + 0.0625 * 40, 2 + 1.5 + 1 + 0.125 * 40,
-                                              3 + 2 + 0.25 * 40, 4 + 0.5 * 40]]))
-    with pytest.raises(ValueError, match="n_step must be at least 1"):
-        make_config("rili", n_step=0)
 
 
 def test_a_per_step_decoder_reads_each_step_alone():
@@ -329,31 +351,6 @@ def test_the_decoder_can_also_predict_the_partners_next_states(refine):
     assert Agent("circle", "rili", partner_prediction_weight=0.5, **TINY).decoder.predicted == 0
     with pytest.raises(ValueError, match="set decoder_sees_partner=false or partner_prediction_weight=0"):
         Agent("driving", "rili", recipe="paper", partner_prediction_weight=0.5, **TINY)
-
-
-def test_latent_weight_decay_uses_adamw():
-    assert isinstance(Agent("circle", "rili", latent_weight_decay=0.01, **TINY).latent_opt, torch.optim.AdamW)
-    assert type(Agent("circle", "rili", recipe="paper", **TINY).latent_opt) is torch.optim.Adam
-
-
-def test_a_slow_policy_encoder_follows_the_encoder_and_is_checkpointed(tmp_path):
-    agent = Agent("circle", "rili", policy_encoder_tau=0.1, refine_latent=False, **TINY)
-    assert agent.policy_encoder is not agent.encoder
-    before = [p.detach().clone() for p in agent.policy_encoder.parameters()]
-    agent.learn(TINY["warmup"], progress=False)
-    w = agent.buffer.sample(4, agent.config.history, agent.rng)
-    agent.update()
-    online = [p.detach() for p in agent.encoder.parameters()]
-    for b, p, o in zip(before, agent.policy_encoder.parameters(), online):
-        torch.testing.assert_close(p, b + 0.1 * (o - b))  # one Polyak step towards the trained encoder
-    hist = w.history[0]
-    torch.testing.assert_close(agent.latent(hist, {}), agent.policy_encoder(hist.unsqueeze(0))[0])
-    torch.testing.assert_close(agent.decoder_latent(hist), agent.encoder(hist.unsqueeze(0))[0])
-    loaded = Agent.load(agent.save(tmp_path / "c.pt"))
-    for p, q in zip(agent.policy_encoder.parameters(), loaded.policy_encoder.parameters()):
-        assert torch.equal(p, q)
-    plain = Agent("circle", "rili", recipe="paper", **TINY)
-    assert plain.policy_encoder is plain.encoder and "policy_encoder" not in plain.modules()
 
 
 def test_short_interactions_get_a_floor_of_updates():
@@ -484,8 +481,6 @@ def test_a_refined_latent_is_what_the_policy_acts_on_and_it_survives_a_checkpoin
     loaded = Agent.load(agent.save(tmp_path / "c.pt"))
     assert loaded.config.refine_latent and loaded.encoder.refine is not None
     assert Agent("circle", "rili", recipe="paper", **TINY).encoder.refine is None
-    with pytest.raises(ValueError, match="policy_encoder_tau"):
-        make_config("rili", refine_latent=True, policy_encoder_tau=0.1)
 
 
 @pytest.mark.parametrize("refine", [False, True])

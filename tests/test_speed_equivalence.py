@@ -33,8 +33,6 @@ class Reference:
         self.q = [self._mlp(agent.critic, e) for e in range(2)]
         self.q_target = [self._mlp(agent.critic_target, e) for e in range(2)]
         self.encoder = copy.deepcopy(agent.encoder)
-        self.policy_encoder = (self.encoder if agent.policy_encoder is agent.encoder  # unless slowed
-                               else copy.deepcopy(agent.policy_encoder))
         self.decoder = copy.deepcopy(agent.decoder)
         self.log_alpha = agent.log_alpha.detach().clone().requires_grad_(True)
         adam = dict(foreach=False, fused=False)
@@ -61,11 +59,10 @@ class Reference:
             layers += [linear, *norm, nn.ReLU()] if i < 2 else [linear]
         return nn.Sequential(*layers)
 
-    def encode(self, history, encoder=None):
+    def encode(self, history):
         """The encoder as the paper's GRU: torch's own nn.GRU over the embedded interactions."""
-        encoder = self.encoder if encoder is None else encoder
-        _, last = encoder.gru(encoder.embed(history))
-        return encoder.head(last[-1])
+        _, last = self.encoder.gru(self.encoder.embed(history))
+        return self.encoder.head(last[-1])
 
     def refine(self, z, w):
         """refine_latent, one step at a time: z_0 = z, z_t = z + U(z, the first t steps, t / H)."""
@@ -136,10 +133,6 @@ class Reference:
             self.latent_opt.step()
             out["decoder_loss"] = loss.item()
             z, z_next = z.detach(), z_next.detach()
-            if cfg.policy_encoder_tau is not None:  # the policy reads a slow copy's z
-                with torch.no_grad():
-                    z, z_next = (self.encode(w.history, self.policy_encoder),
-                                 self.encode(w.next_history, self.policy_encoder))
         elif cfg.latent == "oracle":
             z, z_next = w.strategy, w.next_strategy
         else:
@@ -172,15 +165,7 @@ class Reference:
             a_next, logp_next = self.sample(x_next)
             xa_next = torch.cat([x_next, a_next], -1)
             q_next = torch.min(self.q_target[0](xa_next), self.q_target[1](xa_next)).squeeze(-1)
-            v_next = (q_next - alpha * logp_next).view(b, h)
-            # n-step targets, one step at a time: sum rewards until n steps or the interaction's end.
-            target = torch.zeros(b, h)
-            for t in range(h):
-                n = min(cfg.n_step, h - t)
-                for j in range(n):
-                    target[:, t] += self.gamma ** j * rewards[:, t + j]
-                target[:, t] += self.gamma ** n * v_next[:, t + n - 1]
-            target = target.reshape(-1)
+            target = rewards.reshape(-1) + self.gamma * (q_next - alpha * logp_next)
         xa = torch.cat([x, a], -1)
         critic_loss = sum(F.mse_loss(q(xa).squeeze(-1), target) for q in self.q)
         self.critic_opt.zero_grad()
@@ -204,9 +189,6 @@ class Reference:
             for q, q_target in zip(self.q, self.q_target):
                 for p, p_target in zip(q.parameters(), q_target.parameters()):
                     p_target.mul_(1 - cfg.tau).add_(cfg.tau * p)
-            if cfg.policy_encoder_tau is not None and self.encoder is not None:
-                for p, p_slow in zip(self.encoder.parameters(), self.policy_encoder.parameters()):
-                    p_slow.mul_(1 - cfg.policy_encoder_tau).add_(cfg.policy_encoder_tau * p)
         out.update(critic_loss=critic_loss.item(), actor_loss=actor_loss.item(), alpha=alpha.item())
         return out
 
@@ -219,15 +201,13 @@ class Reference:
                 torch.testing.assert_close(self._mlp(critic, e).state_dict(), q.state_dict(), rtol=0, atol=atol)
         torch.testing.assert_close(agent.log_alpha, self.log_alpha, rtol=0, atol=atol)
         if self.encoder is not None:
-            for ours, theirs in zip([*agent.encoder.parameters(), *agent.decoder.parameters(),
-                                     *agent.policy_encoder.parameters()],
-                                    [*self.encoder.parameters(), *self.decoder.parameters(),
-                                     *self.policy_encoder.parameters()]):
+            for ours, theirs in zip([*agent.encoder.parameters(), *agent.decoder.parameters()],
+                                    [*self.encoder.parameters(), *self.decoder.parameters()]):
                 torch.testing.assert_close(ours, theirs, rtol=0, atol=atol)
 
 
 VARIANTS = {"paper": dict(recipe="paper"), "default": dict(recipe="default"),
-            "every-option": dict(recipe="paper", reward_feedback=True, n_step=4, critic_layer_norm=True,
+            "every-option": dict(recipe="paper", reward_feedback=True, critic_layer_norm=True,
                                  per_step_decoder=True, encoder_per_step=True, entropy_target="normalized",
                                  interaction_discount=0.5),
             "unrefined": dict(recipe="default", refine_latent=False)}

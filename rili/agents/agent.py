@@ -8,15 +8,13 @@ with it) and :meth:`Agent.observe` stores the finished interaction and takes the
 updates; :meth:`Agent.learn` is that cycle in a loop, with logging and checkpoints.
 :meth:`Agent.update` is the paper's method in one place — the encoder/decoder step on Equation 1, then
 SAC on Equation 2, whose critic bootstraps across the boundary of an interaction into the next
-interaction's first state and latent strategy (with the recipe's options: the previous step's reward
-as an input, n-step targets, a slowly moving encoder for the policy); ``evaluate`` measures cost per partner;
+interaction's first state and latent strategy (with the recipe's options, such as the previous step's
+reward as an input); ``evaluate`` measures cost per partner;
 ``save``/``load`` hold everything needed to resume.
 """
 
 from __future__ import annotations
 
-import copy
-import dataclasses
 import math
 import os
 import pickle
@@ -39,28 +37,6 @@ from rili.io import atomic_torch_save
 
 CHECKPOINT_FORMAT = "rili-checkpoint-v1"
 PROBE_EVERY = 100  # interactions between measurements of the latent probe while training
-BALANCE_POOL = 4  # balanced_types: each batch is drawn from a pool of this many batches' windows
-FAILING_WINDOW = 100  # random_when_failing: the training interactions an interaction's reward is compared with
-
-
-def n_step_targets(rewards: torch.Tensor, v_next: torch.Tensor, gamma: float, n: int) -> torch.Tensor:
-    """n-step soft Bellman targets for every step of B interactions, truncated at the boundary.
-
-    ``rewards`` (B, H): r_t of each step; ``v_next`` (B, H): the soft value of the input after
-    step t (after the last step: the next interaction's start). Step t sums the rewards of the
-    n_t = min(n, H - t) steps from t and bootstraps after them:
-    ``sum_{j < n_t} gamma^j r_{t+j} + gamma^{n_t} v_next[t + n_t - 1]``. So the value of how the
-    interaction ended — where the partner goes next — reaches every step of it in one backup,
-    with the next interaction's start (its state and latent) as the bootstrap point.
-    """
-    h = rewards.shape[1]
-    t = torch.arange(h, device=rewards.device)
-    steps = (h - t).clamp(max=n)
-    offset = t[:, None] - t[None, :]  # (j, t): j - t
-    weights = torch.where((offset >= 0) & (offset < steps[None, :]),
-                          gamma ** offset.clamp(min=0).to(rewards.dtype), torch.zeros((), dtype=rewards.dtype,
-                                                                                     device=rewards.device))
-    return rewards @ weights + gamma ** steps.to(rewards.dtype) * v_next[:, t + steps - 1]
 
 
 class Agent:
@@ -150,11 +126,6 @@ class Agent:
                                        predicted_obs=env.partner_obs if cfg.partner_prediction_weight > 0 else (),
                                        dynamics_in=self.buffer.feature_dim if cfg.latent_dynamics_weight > 0 else 0
                                        ).to(dev)
-        # The encoder whose z the policy and critics read: the encoder itself (the paper), or a
-        # slowly moving copy of it, so that the policy's input does not drift under it.
-        self.policy_encoder: Encoder | None = self.encoder
-        if self.encoder is not None and cfg.policy_encoder_tau is not None and not self.types:
-            self.policy_encoder = copy.deepcopy(self.encoder).requires_grad_(False)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
         self.log_alpha = torch.tensor(math.log(cfg.alpha), device=dev, requires_grad=True)
@@ -170,9 +141,7 @@ class Agent:
 
         if cfg.latent == "learned":
             latent_params = [*self.encoder.parameters(), *self.decoder.parameters()]
-            self.latent_opt = (torch.optim.AdamW(latent_params, lr=cfg.latent_lr, weight_decay=cfg.latent_weight_decay,
-                                                 **adam) if cfg.latent_weight_decay > 0
-                               else torch.optim.Adam(latent_params, lr=cfg.latent_lr, **adam))
+            self.latent_opt = torch.optim.Adam(latent_params, lr=cfg.latent_lr, **adam)
 
         h = self.horizon
         self._time = (torch.arange(h, device=dev, dtype=torch.float32) / h).view(1, h, 1)
@@ -202,7 +171,6 @@ class Agent:
         self._update_credit = 0.0
         self._started = False  # whether the current stream has begun (env reset with the stream's seed)
         self._random_interaction = False  # random_interactions: the interaction under way is played at random
-        self._candidates: torch.Tensor | None = None  # action_candidates: the mean action's (fixed_candidates)
         self._stream_seed = self.seed  # the seed the current stream's first reset uses
 
     # ----------------------------------------------------------------- acting
@@ -222,7 +190,7 @@ class Agent:
     def latent(self, history: torch.Tensor, info: dict) -> torch.Tensor:
         """z for the interaction about to start: from the k-history (k, F) or the true strategy."""
         if self.config.latent == "learned":
-            return self.policy_encoder(history.to(self.device).unsqueeze(0))[0]
+            return self.encoder(history.to(self.device).unsqueeze(0))[0]
         if self.config.latent == "oracle":
             return torch.as_tensor(info["strategy"], dtype=torch.float32, device=self.device)
         return torch.zeros(0, device=self.device)
@@ -231,12 +199,9 @@ class Agent:
     def predict(self, obs: np.ndarray, t: int, z: torch.Tensor, deterministic: bool = True,
                 prev_reward: float = 0.0) -> np.ndarray:
         """The policy's action for observation ``obs`` at step ``t`` of an interaction with latent
-        ``z`` (with ``action_candidates``, the best of it and the candidates by the critics);
-        ``prev_reward`` is the reward of step t - 1 (0 at t = 0), seen if ``reward_feedback``."""
+        ``z``; ``prev_reward`` is the reward of step t - 1 (0 at t = 0), seen if ``reward_feedback``."""
         x = self._policy_input(torch.as_tensor(obs, dtype=torch.float32, device=self.device), t, z, prev_reward)
         a = self.actor.mean_action(x) if deterministic else self.actor.sample(x, self.torch_rng)[0]
-        if self.config.action_candidates:
-            a = self._best_candidate(x, a, fixed=deterministic)
         return a[0].cpu().numpy().astype(np.float64)
 
     @torch.no_grad()
@@ -245,30 +210,8 @@ class Agent:
         """The critics' value (the smaller of the two) of each of ``actions`` (N, A) at step ``t`` of an
         interaction with latent ``z``, from observation ``obs``: (N,)."""
         x = self._policy_input(torch.as_tensor(obs, dtype=torch.float32, device=self.device), t, z, prev_reward)
-        return self._critic_values(x, torch.as_tensor(actions, dtype=torch.float32, device=self.device))
-
-    def _critic_values(self, x: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        """The smaller of the twin critics' values of each of ``actions`` (N, A) at one policy input ``x`` (1, D)."""
+        actions = torch.as_tensor(actions, dtype=torch.float32, device=self.device)
         return self.critic(x.expand(len(actions), -1), actions).amin(0)
-
-    def _best_candidate(self, x: torch.Tensor, a: torch.Tensor, fixed: bool) -> torch.Tensor:
-        """``action_candidates``: of ``a`` (1, A) and the candidate actions, the one the critics value most."""
-        candidates = self.fixed_candidates() if fixed else self._uniform_actions(self.torch_rng)
-        options = torch.cat([a, candidates])
-        return options[self._critic_values(x, options).argmax()].unsqueeze(0)
-
-    def fixed_candidates(self) -> torch.Tensor:
-        """``action_candidates``' set for the mean action, (N, A): fixed by the agent's seed and N, not drawn from its
-        random streams, so that evaluation stays deterministic and a saved agent acts the same."""
-        if self._candidates is None or len(self._candidates) != self.config.action_candidates:
-            self._candidates = self._uniform_actions(torch.Generator().manual_seed(self.seed))
-        return self._candidates
-
-    def _uniform_actions(self, generator: torch.Generator) -> torch.Tensor:
-        """``action_candidates`` actions drawn uniformly from the action box, (N, A)."""
-        low, high = (torch.as_tensor(b, dtype=torch.float32) for b in (self.action_low, self.action_high))
-        unit = torch.rand(self.config.action_candidates, self.act_dim, generator=generator)
-        return (low + (high - low) * unit).to(self.device)
 
     @property
     def updates_per_interaction(self) -> float:
@@ -329,7 +272,7 @@ class Agent:
         """z_t (``refine_latent``): the interaction's z refined from its steps before t, whose states
         after them, actions and rewards are the first t rows of the (H, .) arrays (the rest unread)."""
         prefix = self.buffer.interaction_features(next_obs, actions, rewards).to(self.device) * self._prefix_mask[t]
-        return self.policy_encoder.refined(z, prefix, self._time[0, t])
+        return self.encoder.refined(z, prefix, self._time[0, t])
 
     # --------------------------------------------------------------- learning
     def begin(self, env: PartnerEnv | None = None, seed: int | None = None) -> None:
@@ -353,15 +296,11 @@ class Agent:
 
     def reset(self) -> tuple[np.ndarray, dict]:
         """Start the agent's next interaction: ``env.reset()``, seeded at the first of a stream
-        (and, with ``random_interactions``, draw whether it is played at random; with ``random_when_failing``, only
-        after an interaction whose reward fell below the mean of the last ``FAILING_WINDOW``; with ``fresh_history``,
+        (and, with ``random_interactions``, draw whether it is played at random; with ``fresh_history``,
         whether the buffer's history starts afresh here, and with ``fresh_partner`` the partner too)."""
         cfg = self.config
         p = cfg.random_interactions
         draw = bool(p) and self.interactions_done >= cfg.warmup
-        if draw and cfg.random_when_failing:  # only after an interaction worse than the recent ones on average
-            returns = self.buffer.newest_returns(FAILING_WINDOW)
-            draw = len(returns) > 0 and bool(returns[-1] < returns.mean())
         self._random_interaction = draw and self.rng.random() < p
         if cfg.fresh_history and self._started and self.interactions_done >= cfg.warmup \
                 and self.rng.random() < cfg.fresh_history:
@@ -400,15 +339,11 @@ class Agent:
         cfg = self.config
         self.buffer.add(record)
         self.interactions_done += 1
-        if self.interactions_done in cfg.reset_at:
-            self.reset_networks()
         if self.interactions_done <= cfg.warmup or not self.buffer.can_sample():
             return 0
         self._update_credit += self.updates_per_interaction
         n = int(self._update_credit)
         self._update_credit -= n
-        if n and self.updates_done == 0 and self.types and cfg.latent_type_spread:
-            self.spread_type_heads()
         return n
 
     def _sac_networks(self, policy_in: int, actor: bool = True) -> list[torch.nn.Module]:
@@ -417,36 +352,7 @@ class Agent:
         nets: list[torch.nn.Module] = []
         if actor:
             nets.append(Actor(policy_in, self.act_dim, cfg.hidden, self.action_low, self.action_high))
-        return nets + [TwinCritic(policy_in, self.act_dim, cfg.hidden, cfg.critic_layer_norm,
-                                  cfg.critic_fourier_features, cfg.critic_fourier_scale)]
-
-    @torch.no_grad()
-    def reset_networks(self) -> None:
-        """``reset_at``: the actor, the critics and their targets get new random weights (in place, so a population's
-        member writes into its slice), their optimisers forget their moments and the temperature returns to
-        ``alpha``; the replay buffer, the encoder and the decoder are kept. The new weights are drawn from a stream of
-        this seed and this reset's interaction count, so a resumed run draws the same ones."""
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(self.seed * 1_000_003 + self.interactions_done)
-            fresh = self._sac_networks(self.actor.trunk[0].in_features)
-        for module, new_module in zip((self.actor, self.critic), fresh):
-            for old, new in zip(module.parameters(), new_module.parameters()):
-                old.copy_(new)
-        for old, new in zip(self.critic_target.parameters(), self.critic.parameters()):
-            old.copy_(new)
-        self.log_alpha.fill_(math.log(self.config.alpha))
-        for opt in (self.actor_opt, self.critic_opt, self.alpha_opt):
-            opt.state.clear()
-
-    @torch.no_grad()
-    def spread_type_heads(self) -> None:
-        """``latent_type_spread``: each type head's output bias at its own level, evenly from the lowest to the
-        highest (scaled) reward in the buffer, in place (a population's member writes into its slice)."""
-        n = min(self.buffer.total, self.buffer.capacity)
-        rewards = self.buffer.rewards[:n] * self.config.reward_scale
-        levels = torch.linspace(float(rewards.min()), float(rewards.max()), self.types)
-        bias = self.decoder.net[-1].bias
-        bias.copy_(levels.repeat(bias.numel() // self.types).to(bias.device))  # (H, types) flattened, or (types,)
+        return nets + [TwinCritic(policy_in, self.act_dim, cfg.hidden, cfg.critic_layer_norm)]
 
     def learn(self, interactions: int, progress: bool = True, log_dir: str | os.PathLike | None = None,
               checkpoint_every: int | None = None, callback: Callable[["Agent", dict], None] | None = None) -> "Agent":
@@ -594,25 +500,16 @@ class Agent:
         return z.detach(), z_next.detach(), latent_loss.detach()
 
     def critic_loss(self, x: torch.Tensor, a: torch.Tensor, x_next: torch.Tensor, rewards: torch.Tensor,
-                    noise_next: torch.Tensor, alpha: torch.Tensor,
-                    weights: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+                    noise_next: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
         """Equation 2's critic loss over transitions (x, a, r, x'): the squared soft Bellman error of
         both Q-networks, whose target takes the target critics' minimum at a' ~ pi(x') (drawn with
-        ``noise_next``), each transition's error times its importance weight if ``weights`` is given.
-        Returns the loss and each transition's absolute error, the two critics' mean (detached)."""
+        ``noise_next``)."""
         with torch.no_grad():
             a_next, logp_next = self.actor.sample(x_next, noise=noise_next)
             q_next = self.critic_target(x_next, a_next).amin(0)  # the twin critics' minimum
-            if self.config.n_step == 1:
-                target = rewards + self.gamma * (q_next - alpha * logp_next)
-            else:
-                h = self.horizon
-                target = n_step_targets(rewards.view(-1, h), (q_next - alpha * logp_next).view(-1, h),
-                                        self.gamma, self.config.n_step).reshape(-1)
+            target = rewards + self.gamma * (q_next - alpha * logp_next)
         q = self.critic(x, a)  # (2, B * H): both critics in one batched pass
-        error = q - target
-        squared = error.square() if weights is None else error.square() * weights
-        return squared.mean(-1).sum(), error.detach().abs().mean(0)  # MSE of Q1 plus MSE of Q2
+        return (q - target).square().mean(-1).sum()  # MSE of Q1 plus MSE of Q2
 
     def actor_loss(self, x: torch.Tensor, noise: torch.Tensor, alpha: torch.Tensor,
                    log_alpha: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -646,27 +543,8 @@ class Agent:
         return torch.cat(x, dim=-1).reshape(b * h, -1), torch.cat(x_next, dim=-1).reshape(b * h, -1)
 
     def sample_windows(self) -> Windows:
-        """An update's batch of windows from the buffer: uniformly, or with ``balanced_types`` (where z is a belief
-        over types) drawn without replacement from a pool of ``BALANCE_POOL`` batches' windows, each weighted by
-        one over the number of the pool's windows whose belief (over the whole window) names the same type first."""
-        cfg = self.config
-        if not (cfg.balanced_types and self.types):
-            return self.buffer.sample(cfg.batch_size, cfg.history, self.rng, cfg.replay_priority,
-                                      cfg.replay_priority_correction)
-        pool = self.buffer.sample(BALANCE_POOL * cfg.batch_size, cfg.history, self.rng)
-        with torch.no_grad():
-            types = self.encoder(pool.window.to(self.device)).argmax(-1).cpu().numpy()
-        weights = 1.0 / np.bincount(types)[types]
-        chosen = torch.from_numpy(np.sort(self.rng.choice(len(types), cfg.batch_size, replace=False,
-                                                          p=weights / weights.sum())))
-        return Windows(**{f.name: getattr(pool, f.name)[chosen] for f in dataclasses.fields(Windows)})
-
-    def transition_weights(self, weights: torch.Tensor) -> torch.Tensor | None:
-        """The windows' importance weights (B,) (or (S, B) in a population) repeated for each of their H steps,
-        as :meth:`transition_inputs` orders them; None under uniform replay (the loss as before, to the bit)."""
-        if self.config.replay_priority <= 0:
-            return None
-        return weights.to(self.device).repeat_interleave(self.horizon, dim=-1)
+        """An update's batch of windows, drawn uniformly from the buffer."""
+        return self.buffer.sample(self.config.batch_size, self.config.history, self.rng)
 
     def update(self) -> dict[str, torch.Tensor]:
         """One gradient update on a batch of windows of k + 1 consecutive interactions."""
@@ -679,9 +557,6 @@ class Agent:
         # 1. The latent strategy of interaction n and of n + 1 (Equation 1 trains E and D).
         if cfg.latent == "learned":
             z, z_next, stats["decoder_loss"] = self.latent_update(w)
-            if self.policy_encoder is not self.encoder:
-                with torch.no_grad():
-                    z, z_next = self.policy_encoder.pair(w.window.to(dev))
         elif cfg.latent == "oracle":
             z, z_next = w.strategy.to(dev), w.next_strategy.to(dev)
         else:
@@ -696,13 +571,10 @@ class Agent:
         a = actions.reshape(b * h, -1)
         alpha = self.log_alpha.exp().detach()
         noise_next = torch.randn((b * h, self.act_dim), generator=self.torch_rng).to(dev)
-        weights = self.transition_weights(w.weights)
-        critic_loss, errors = self.critic_loss(x, a, x_next, rewards.reshape(-1), noise_next, alpha, weights)
+        critic_loss = self.critic_loss(x, a, x_next, rewards.reshape(-1), noise_next, alpha)
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
         self.critic_opt.step()
-        if cfg.replay_priority > 0:
-            self.buffer.update_priorities(w.index, errors.view(b, h).mean(-1))
 
         noise = torch.randn((b * h, self.act_dim), generator=self.torch_rng).to(dev)
         actor_loss, alpha_loss = self.actor_loss(x, noise, alpha, self.log_alpha)
@@ -715,9 +587,6 @@ class Agent:
 
         with torch.no_grad():
             torch._foreach_lerp_(list(self.critic_target.parameters()), list(self.critic.parameters()), cfg.tau)
-            if self.policy_encoder is not self.encoder:
-                torch._foreach_lerp_(list(self.policy_encoder.parameters()), list(self.encoder.parameters()),
-                                     cfg.policy_encoder_tau)
         self.updates_done += 1
         stats.update(critic_loss=critic_loss.detach(), actor_loss=actor_loss.detach(), alpha=alpha)
         return stats
@@ -802,8 +671,6 @@ class Agent:
                 "actor_opt": self.actor_opt, "critic_opt": self.critic_opt, "alpha_opt": self.alpha_opt}
         if self.encoder is not None:
             mods.update(encoder=self.encoder, decoder=self.decoder, latent_opt=self.latent_opt)
-        if self.policy_encoder is not self.encoder:
-            mods.update(policy_encoder=self.policy_encoder)
         return mods
 
     def state_dict(self) -> dict[str, Any]:

@@ -32,7 +32,6 @@ class Windows:
     next_first_obs: torch.Tensor  # (B, obs_dim): s_0 of interaction n+1
     strategy: torch.Tensor  # (B, S): true strategy of n (Oracle only)
     next_strategy: torch.Tensor  # (B, S): true strategy of n+1
-    weights: torch.Tensor  # (B,): importance weights of a prioritised draw (ones for a uniform one)
 
 
 class InteractionBuffer:
@@ -61,7 +60,6 @@ class InteractionBuffer:
         self.strategies = torch.zeros(c, strategy_dim)
         self.partners = torch.zeros(c, dtype=torch.int64)  # index into partner_names
         self.position = torch.zeros(c, dtype=torch.int64)  # position in its stream
-        self.priorities = torch.ones(c, dtype=torch.float64)  # prioritised replay: |TD error| of each interaction
         self.partner_names: list[str] = []
         self.total = 0  # interactions ever added; the newest has global index total - 1
         self._stream_length = 0
@@ -95,7 +93,6 @@ class InteractionBuffer:
             self.partner_names.append(partner)
         self.partners[slot] = self.partner_names.index(partner)
         self.position[slot] = self._stream_length
-        self.priorities[slot] = self.priorities[:len(self)].max() if self.total else 1.0  # replayed soon
         self._stream_length += 1
         self.total += 1
 
@@ -107,12 +104,6 @@ class InteractionBuffer:
             out[k - 1 - j] = self.features[(self.total - 1 - j) % self.capacity]
         return out
 
-    def newest_returns(self, n: int) -> torch.Tensor:
-        """The summed rewards of the newest ``n`` interactions (fewer if the buffer holds fewer), oldest first."""
-        n = min(n, len(self))
-        slots = torch.arange(self.total - n, self.total) % self.capacity
-        return self.rewards[slots].sum(-1)
-
     def can_sample(self) -> bool:
         return self._valid_starts() is not None
 
@@ -123,34 +114,24 @@ class InteractionBuffer:
             return None
         return oldest, self.total - 2
 
-    def sample(self, batch_size: int, k: int, rng: np.random.Generator, priority: float = 0.0,
-               correction: float = 0.0) -> Windows:
-        """B interactions n, each with n + 1 in the same stream, and their k-histories.
-
-        Uniformly, or with ``priority`` > 0 in proportion to each interaction's priority (see
-        :meth:`update_priorities`) to that power; the windows' importance weights then undo the skew to the power
-        ``correction`` (Schaul et al., 2016), scaled so that the batch's largest is 1."""
+    def sample(self, batch_size: int, k: int, rng: np.random.Generator) -> Windows:
+        """B interactions n drawn uniformly, each with n + 1 in the same stream, and their k-histories."""
         bounds = self._valid_starts()
         if bounds is None:
             raise RuntimeError("the buffer needs at least two consecutive interactions to sample from")
         lo, hi = bounds
-        weights = torch.ones(batch_size)
-        if priority > 0:
-            n, weights = self._prioritised(lo, hi, batch_size, rng, priority, correction)
+        n = rng.integers(lo, hi + 1, size=batch_size)
+        slots = n % self.capacity
+        nxt = (n + 1) % self.capacity
+        bad = self.position[nxt].numpy() != self.position[slots].numpy() + 1
+        for _ in range(100):  # n was the last of its stream: redraw (rare)
+            if not bad.any():
+                break
+            n[bad] = rng.integers(lo, hi + 1, size=int(bad.sum()))
             slots, nxt = n % self.capacity, (n + 1) % self.capacity
-        else:
-            n = rng.integers(lo, hi + 1, size=batch_size)
-            slots = n % self.capacity
-            nxt = (n + 1) % self.capacity
             bad = self.position[nxt].numpy() != self.position[slots].numpy() + 1
-            for _ in range(100):  # n was the last of its stream: redraw (rare)
-                if not bad.any():
-                    break
-                n[bad] = rng.integers(lo, hi + 1, size=int(bad.sum()))
-                slots, nxt = n % self.capacity, (n + 1) % self.capacity
-                bad = self.position[nxt].numpy() != self.position[slots].numpy() + 1
-            else:
-                raise RuntimeError("no interaction in the buffer is followed by another of its stream")
+        else:
+            raise RuntimeError("no interaction in the buffer is followed by another of its stream")
         slots_t = torch.from_numpy(slots)
         nxt_t = torch.from_numpy(nxt)
         # History of n: n-k .. n-1; of n+1: n-k+1 .. n. Entries before the stream's start are masked.
@@ -174,39 +155,18 @@ class InteractionBuffer:
             next_first_obs=self.obs[nxt_t, 0],
             strategy=self.strategies[slots_t],
             next_strategy=self.strategies[nxt_t],
-            weights=weights,
         )
 
-    def _prioritised(self, lo: int, hi: int, batch_size: int, rng: np.random.Generator, priority: float,
-                     correction: float) -> tuple[np.ndarray, torch.Tensor]:
-        """Global indices n in lo .. hi drawn in proportion to priority ** ``priority`` (an interaction that ends
-        its stream has none), and their importance weights."""
-        n_all = np.arange(lo, hi + 1)
-        slots, nxt = n_all % self.capacity, (n_all + 1) % self.capacity
-        followed = self.position[nxt].numpy() == self.position[slots].numpy() + 1
-        p = self.priorities[slots].numpy() ** priority * followed
-        if p.sum() <= 0:
-            raise RuntimeError("no interaction in the buffer is followed by another of its stream")
-        p = p / p.sum()
-        chosen = rng.choice(len(n_all), size=batch_size, p=p)
-        weights = (followed.sum() * p[chosen]) ** -correction
-        return n_all[chosen], torch.as_tensor(weights / weights.max(), dtype=torch.float32)
-
-    def update_priorities(self, index: torch.Tensor, errors: torch.Tensor) -> None:
-        """Prioritised replay: interactions ``index`` (global, as :class:`Windows` gives them) get the priority
-        ``errors`` (their mean absolute TD error) plus a small floor, so that every interaction can still be drawn."""
-        slots = index.cpu() % self.capacity
-        self.priorities[slots] = errors.detach().double().cpu() + 1e-3
+    STATE = ("capacity", "horizon", "obs_dim", "act_dim", "strategy_dim", "reward_scale", "obs", "next_obs", "actions",
+             "rewards", "features", "strategies", "partners", "position", "partner_names", "total", "_stream_length")
 
     def state_dict(self) -> dict:
-        return {name: getattr(self, name) for name in (
-            "capacity", "horizon", "obs_dim", "act_dim", "strategy_dim", "reward_scale", "obs", "next_obs",
-            "actions", "rewards", "features", "strategies", "partners", "position", "priorities", "partner_names",
-            "total", "_stream_length")}
+        return {name: getattr(self, name) for name in self.STATE}
 
     def load_state_dict(self, state: dict) -> None:
         for key in ("capacity", "horizon", "obs_dim", "act_dim", "strategy_dim"):
             if state[key] != getattr(self, key):
                 raise ValueError(f"buffer {key} mismatch: checkpoint has {state[key]}, this agent {getattr(self, key)}")
         for name, value in state.items():
-            setattr(self, name, value)
+            if name in self.STATE:  # older checkpoints also hold a removed option's "priorities"
+                setattr(self, name, value)

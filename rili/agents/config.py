@@ -41,123 +41,49 @@ class AgentConfig:
         decoder_hidden: width of the decoder's two hidden layers (64).
         batch_size: windows of k + 1 interactions per update (50); each brings H transitions.
         gamma: discount per step; it runs across interactions, so influence on the next one is valued.
-        interaction_discount: if set, the discount across one whole interaction, and the per-step
-            discount is its H-th root (``gamma`` is then not used): the agent looks as many interactions
-            ahead whatever the interaction's length (Tower's H = 1 against Circle's 10). An explicit
-            ``gamma`` override (``--set gamma=...``) turns a recipe's interaction_discount off.
+        interaction_discount: if set, the discount over a whole interaction (per step its H-th root; ``gamma`` unused),
+            so the agent looks as far ahead whatever H; an explicit ``gamma`` override turns it off.
         tau: Polyak rate of the target critics.
         lr, latent_lr: Adam learning rates of SAC and of the encoder/decoder.
         alpha: initial entropy temperature; ``autotune_alpha`` tunes it towards ``-act_dim``.
-        entropy_target: where that target ``-act_dim`` is measured. ``"box"`` (the paper's and the
-            authors' code): against the log-probability in the action box, which includes the log of
-            the box's half-width, so on Circle (+-0.2) the target is barely below a uniform policy's
-            entropy and the temperature climbs until the policy is nearly uniform. ``"normalized"``:
-            in the normalised box [-1, 1]^d, i.e. the target shifted by the log half-widths.
-        reward_feedback: the policy and critics also see the previous step's (scaled) reward of the
-            current interaction (0 at its first step). The rewards reveal how far the partner is,
-            so the policy can correct an imprecise latent within the interaction.
-        critic_layer_norm: LayerNorm (without affine weights) after each hidden layer of the critics.
-        critic_fourier_features: if > 0, the critics also read this many random Fourier features of their
-            input, sin and cos of (input, action) times a fixed Gaussian matrix ("Overcoming the spectral bias
-            of neural value approximation", Yang et al. 2022): a value that jumps where the robot ends (Circle's
-            unit circle) is a high frequency, which a plain MLP fits late. 0: none (the paper's).
-        critic_fourier_scale: the standard deviation of that matrix's entries (radians per unit of input; 3 measured
-            best on the Circle Oracle, 10 much worse: docs/recipes.md).
-        n_step: the critic's targets sum up to n rewards before bootstrapping, never past the end
-            of the interaction (there they bootstrap into the next one's start); 1 is SAC's one-step
-            target (see :func:`rili.agents.agent.n_step_targets`).
-        policy_encoder_tau: if set, the policy and critics read z from a copy of the encoder that
-            follows it at this Polyak rate (like the target critics), so their input moves slowly;
-            the decoder (and RILI-Transfer's scoring) keep the encoder itself. None: the paper's.
-        per_step_decoder: the decoder predicts each step's reward from that step alone (see
-            :class:`~rili.agents.networks.Decoder`) instead of all H from the whole trajectory
-            (where H > 1; with one step per interaction the two are the same).
-        latent_weight_decay: decoupled weight decay (AdamW) of the encoder and decoder.
-        refine_latent: z is refined at every step of an interaction from the steps so far, z_t = z +
-            U(z, the interaction's first t steps) (U: :class:`~rili.agents.networks.Encoder`'s ``refine``),
-            and U learns it as the encoder does, from the decoder: z_t must predict the rewards of the
-            interaction's steps t .. H - 1 (each update scores one z_t per window, t drawn at random:
-            :meth:`~rili.agents.agent.Agent.latent_loss`). The rewards so far reveal where the partner is, and
-            the policy and critics read z_t, a belief that sharpens within the interaction; where H > 1.
-            False: z for all H steps.
-        encoder_per_step: each interaction enters the encoder's GRU as the mean over its steps of one
-            small MLP of a step (its state, action, reward and t / H; :class:`~rili.agents.networks.StepEmbedding`)
-            instead of one MLP of the whole flattened interaction (the paper's); where H > 1.
-        decoder_sees_partner: the decoder reads the whole state (the paper). False: the state's entries
-            that show the partner (the environment's ``partner_obs``; Driving: the partner car) are
-            zeroed in its input (and in the steps that ``refine_latent``'s U reads), so that what the
-            partner does has to come from z.
-        partner_prediction_weight: where positive, the decoder also predicts the partner's entries of each
-            next state (the environment's ``partner_obs``: Driving's partner car, Tower's built tower where it
-            is observed) from z and the rest of the step, and its squared error, times this weight, joins
-            Equation 1's: what the partner did is then something z must carry, not only the reward it led to.
-            Needs ``decoder_sees_partner=False`` (the decoder would predict its own input). 0: the paper's.
-        latent_dynamics_weight: where positive, the decoder also predicts z^{n+1} from z^n and interaction n (a
-            second small network), and that error (over the variance of z^{n+1}: one minus an R^2), times this weight,
-            joins Equation 1's. The rewards of interaction n need only the partner's strategy in z^n; where it goes next
-            depends on how the partner responds (Circle's Dynamics 1-3 move it differently for the same ending), which
-            the critics must know to value an influence, and which z^n then has to carry. Not where z is a belief over
-            types (``latent_types``): a type is already a response rule. 0: the paper's.
-        latent_types: where positive, and where the partners keep their strategies (the environment's
-            ``fixed_strategies``: Tower's builders, each a rule among a few; Circle's partner position is no type),
-            z is a belief over this many partner *types*, not an encoder's output: the decoder has one reward
-            model per type, and z^i is the posterior over the types given the last k interactions under those
-            models (:class:`~rili.agents.networks.TypeBelief`), the decoder trained on the windows' marginal
-            likelihood. The belief is not refined within an interaction (``refine_latent``), has no weights for a slow
-            copy to follow (``policy_encoder_tau``), and the decoder of types predicts no partner entries
-            (``partner_prediction_weight``). 0: the paper's encoder.
-        latent_type_noise: the standard deviation (in scaled reward units) of each type's reward model around its
-            prediction: how sharply one interaction's rewards move the belief, and how softly the windows are shared
-            among the types while they learn.
-        balanced_types: where z is a belief over types, each update's windows are drawn so that every type the
-            belief names counts about the same (:meth:`~rili.agents.agent.Agent.sample_windows`): a partner met in
-            5 % of the training stream (a Tower builder) is then learned from as often as the others, not 5 % of
-            the time. False: uniformly over the buffer.
-        replay_priority: prioritised replay (Schaul et al., 2016): each update draws interactions in proportion to
-            their last mean absolute TD error to this power (new ones at the highest priority so far), so that the
-            few the critic predicts worst (the 3 interactions in 600 where a Tower builder's tower was built right,
-            say) are replayed more often; the critic's loss is weighted to undo the skew
-            (``replay_priority_correction``), the decoder's and the actor's are not. 0: uniformly.
-        replay_priority_correction: the importance weights' power (0: no correction, 1: the whole skew undone).
-        latent_type_spread: the type heads start as constant predictions spread evenly over the rewards in the
-            buffer when updates begin (their output biases), so that each window first goes to the head nearest its
-            reward level and the heads break their symmetry at once. False: every head starts near the same value.
+        entropy_target: where that target is measured: ``"box"`` (the paper's: in the action box, so a narrow box
+            drives the policy towards uniform) or ``"normalized"`` (in [-1, 1]^d).
+        reward_feedback: the policy and critics also see the previous step's (scaled) reward, which tells how far
+            the partner is, so an imprecise latent can be corrected within the interaction.
+        critic_layer_norm: LayerNorm (without affine weights) after each hidden layer of the critics, for targets
+            that mix rare large penalties with small costs.
+        per_step_decoder: the decoder predicts each step's reward from that step alone
+            (:class:`~rili.agents.networks.Decoder`), not all H from the whole trajectory, which it can memorise.
+        refine_latent: z is refined at every step from the interaction's steps so far (z_t = z + U(...), trained
+            through the decoder: :meth:`~rili.agents.agent.Agent.latent_loss`), a belief that sharpens; where H > 1.
+        encoder_per_step: each interaction enters the GRU as the mean of one small MLP of each step
+            (:class:`~rili.agents.networks.StepEmbedding`), not one MLP of the whole interaction; where H > 1.
+        decoder_sees_partner: the decoder reads the whole state (the paper). False: the partner's entries
+            (``partner_obs``) are zeroed in its input and U's, so that what the partner does must come from z.
+        partner_prediction_weight: the weight of the decoder's error on the partner's entries of each next state,
+            added to Equation 1's, so z carries what the partner did; needs ``decoder_sees_partner=False``.
+        latent_dynamics_weight: the weight of the decoder's error (one minus an R^2) predicting z^{n+1} from z^n and
+            interaction n, added to Equation 1's, so z carries how the partner responds; not with ``latent_types``.
+        latent_types: where positive and the partners keep their strategies (``fixed_strategies``), z is the
+            posterior over this many partner types, one reward model each (:class:`~rili.agents.networks.TypeBelief`).
+        latent_type_noise: the standard deviation (in scaled reward units) of each type's reward model: how sharply
+            one interaction moves the belief.
         reward_scale: rewards are multiplied by this before entering the losses (Circle's are ~ -100).
         warmup: interactions of uniformly random actions before updates start.
-        random_interactions: after warmup, the probability that a training interaction is played with uniformly
-            random actions all the same (decided as it starts). Where the best action is one of a few orders
-            (Tower's pushes) the policy's noise only tries orders near its own, and an order never tried is one
-            the critic cannot know. 0: the paper's.
-        fresh_history: after warmup, the probability that a training interaction begins a new stream of the replay
-            buffer: the history the encoder reads restarts from zeros there, while the partner carries on where it is.
-            Every evaluation (and every new person, and every new partner of experiment 2) starts from no history,
-            which a training of one long stream shows only in its first k interactions; where a partner's response
-            locks in (Circle's Dynamics 2 stays wherever the robot first ends outside), those first interactions
-            decide the rest. 0: the paper's.
-        fresh_partner: where ``fresh_history`` starts a new stream, the partner is drawn afresh too (its kind and its
-            strategy, as ``env.reset(seed=...)`` draws them, the seed from the agent's stream): the new stream begins as
-            an evaluation, a new person or experiment 2's new partner does, from no history with a partner found
-            anywhere, rather than from a partner the policy already holds where it wants it. False: the partner
-            carries on.
-        random_when_failing: ``random_interactions`` applies only to an interaction that follows one whose reward fell
-            below the mean of the last 100 training interactions' (a partner the policy does not serve yet): a partner
-            met rarely in training (a Tower builder met in 2 % of the stream) then gets its random tries at that rate,
-            and the partners the policy already serves get none. False: every interaction may be drawn.
-        action_candidates: where positive, the agent acts with the action its critics value most (the smaller of the
-            two) among the policy's own (its mean, or its sample while it trains) and this many uniformly random
-            actions: a fixed set for the mean action, so that evaluation stays deterministic, fresh ones for each
-            sample. Where the reward counts the actions' order (Tower), the actor's gradient steps cannot cross from
-            one order to a better one the critic knows, through the worse orders in between. 0: the policy's action.
-        reset_at: interaction counts at which the actor, the critics (and their targets), their optimisers and
-            the temperature start afresh from new random weights, keeping the replay buffer and the latent's
-            encoder and decoder ("Sample-efficient RL by breaking the replay ratio barrier"): networks that fitted
-            the early data lose their plasticity, and fresh ones retrain on everything seen so far. Empty: never.
+        random_interactions: after warmup, the probability that a training interaction is played at random all the
+            same, so that orders the policy's noise never reaches (Tower's pushes) are still tried.
+        fresh_history: after warmup, the probability that a training interaction starts a new stream (the encoder's
+            history from zeros), as every evaluation and new partner does.
+        fresh_partner: where ``fresh_history`` starts a new stream, the partner is drawn afresh too (from the agent's
+            stream), as in an evaluation. False: it carries on.
         updates_per_step: gradient updates per environment step (1, as in the paper).
         min_updates_per_interaction: a floor on the updates per interaction, for short interactions
             (Tower's H = 1 gets one update per interaction from ``updates_per_step`` alone).
         buffer_size: interactions kept in the replay buffer.
         device: ``"cpu"`` or ``"cuda"``.
         threads: torch intra-op threads (``None``: leave torch's default).
+
+    The options removed after commit 7c8dfa9 (which has them) are :data:`REMOVED_OPTIONS`.
     """
 
     recipe: str = "paper"
@@ -179,12 +105,7 @@ class AgentConfig:
     entropy_target: str = "box"
     reward_feedback: bool = False
     critic_layer_norm: bool = False
-    critic_fourier_features: int = 0
-    critic_fourier_scale: float = 3.0
     per_step_decoder: bool = False
-    n_step: int = 1
-    policy_encoder_tau: float | None = None
-    latent_weight_decay: float = 0.0
     refine_latent: bool = False
     encoder_per_step: bool = False
     decoder_sees_partner: bool = True
@@ -192,18 +113,11 @@ class AgentConfig:
     latent_dynamics_weight: float = 0.0
     latent_types: int = 0
     latent_type_noise: float = 1.0
-    latent_type_spread: bool = False
-    balanced_types: bool = False
-    replay_priority: float = 0.0
-    replay_priority_correction: float = 0.4
     reward_scale: float = 0.01
     warmup: int = 20
     random_interactions: float = 0.0
-    random_when_failing: bool = False
     fresh_history: float = 0.0
     fresh_partner: bool = False
-    action_candidates: int = 0
-    reset_at: tuple[int, ...] = ()
     updates_per_step: float = 1.0
     min_updates_per_interaction: float = 0.0
     buffer_size: int = 100_000
@@ -212,12 +126,6 @@ class AgentConfig:
 
     def validate(self) -> "AgentConfig":
         """Raise ``ValueError`` naming any impossible value; return self."""
-        if isinstance(self.reset_at, (int, float)):  # --set reset_at=1500: one reset
-            self.reset_at = (self.reset_at,)
-        if not isinstance(self.reset_at, (list, tuple)) or not all(
-                isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in self.reset_at):
-            raise ValueError(f"reset_at must be a list of interaction counts >= 1, got {self.reset_at!r}")
-        self.reset_at = tuple(sorted(set(self.reset_at)))
         checks = [
             (self.latent in LATENTS, f"latent must be one of {', '.join(LATENTS)}, got {self.latent!r}"),
             (self.history >= 1, f"history (k) must be at least 1, got {self.history}"),
@@ -233,15 +141,6 @@ class AgentConfig:
             (self.alpha > 0, f"alpha must be positive, got {self.alpha}"),
             (self.entropy_target in ENTROPY_TARGETS,
              f"entropy_target must be one of {', '.join(ENTROPY_TARGETS)}, got {self.entropy_target!r}"),
-            (self.policy_encoder_tau is None or 0 < self.policy_encoder_tau <= 1,
-             f"policy_encoder_tau must lie in (0, 1] or be None, got {self.policy_encoder_tau}"),
-            (self.critic_fourier_features >= 0,
-             f"critic_fourier_features must be >= 0, got {self.critic_fourier_features}"),
-            (self.critic_fourier_scale > 0, f"critic_fourier_scale must be positive, got {self.critic_fourier_scale}"),
-            (self.n_step >= 1, f"n_step must be at least 1, got {self.n_step}"),
-            (not (self.refine_latent and self.policy_encoder_tau is not None),
-             "refine_latent and policy_encoder_tau do not combine: "
-             "set refine_latent=false or policy_encoder_tau=null"),
             (self.partner_prediction_weight >= 0,
              f"partner_prediction_weight must be >= 0, got {self.partner_prediction_weight}"),
             (not (self.partner_prediction_weight > 0 and self.decoder_sees_partner),
@@ -251,15 +150,8 @@ class AgentConfig:
              f"latent_dynamics_weight must be >= 0, got {self.latent_dynamics_weight}"),
             (self.latent_types >= 0, f"latent_types must be >= 0, got {self.latent_types}"),
             (self.latent_type_noise > 0, f"latent_type_noise must be positive, got {self.latent_type_noise}"),
-            (self.latent_weight_decay >= 0, f"latent_weight_decay must be >= 0, got {self.latent_weight_decay}"),
-            (self.replay_priority >= 0, f"replay_priority must be >= 0, got {self.replay_priority}"),
-            (0 <= self.replay_priority_correction <= 1,
-             f"replay_priority_correction must lie in [0, 1], got {self.replay_priority_correction}"),
-            (not (self.replay_priority > 0 and self.balanced_types),
-             "replay_priority and balanced_types are two ways to draw a batch: set one of them"),
             (self.reward_scale > 0, f"reward_scale must be positive, got {self.reward_scale}"),
             (self.warmup >= 0, f"warmup must be >= 0, got {self.warmup}"),
-            (self.action_candidates >= 0, f"action_candidates must be >= 0, got {self.action_candidates}"),
             (0.0 <= self.random_interactions <= 1.0,
              f"random_interactions must lie in [0, 1] (a probability), got {self.random_interactions}"),
             (0.0 <= self.fresh_history <= 1.0,
@@ -356,12 +248,63 @@ ENV_RECIPES: dict[str, dict[str, dict[str, Any]]] = {
 }
 
 
+# The commit that still has the options removed since (REMOVED_OPTIONS, and RILI-Transfer's): their code, tests and
+# measurements stay readable there.
+REMOVED_AT = "7c8dfa9"
+
+# AgentConfig's options removed after REMOVED_AT: none was in a recipe or an environment's entry, and none bought
+# anything where measured (docs/recipes.md). Each one's old default (off), and the removed option it acted through
+# alone (None: none), for the checkpoints and run.json files of then, which hold them all.
+REMOVED_OPTIONS: dict[str, tuple[Any, str | None]] = {
+    "critic_fourier_features": (0, None),
+    "critic_fourier_scale": (3.0, "critic_fourier_features"),
+    "n_step": (1, None),
+    "policy_encoder_tau": (None, None),
+    "latent_weight_decay": (0.0, None),
+    "latent_type_spread": (False, None),
+    "balanced_types": (False, None),
+    "replay_priority": (0.0, None),
+    "replay_priority_correction": (0.4, "replay_priority"),
+    "random_when_failing": (False, None),
+    "action_candidates": (0, None),
+    "reset_at": ((), None),
+}
+
+
+def drop_removed_options(config: dict[str, Any], removed: dict[str, tuple[Any, str | None]],
+                         what: str = "the saved configuration") -> dict[str, Any]:
+    """``config`` without the keys of ``removed`` options where each holds its old default (or acted only through an
+    option that does): what was saved then trains and acts as today's code does. An option that was in use is a
+    one-line ValueError naming it and the commit that still has it (:data:`REMOVED_AT`)."""
+
+    def off(name: str) -> bool:
+        default = removed[name][0]
+        value = config.get(name, default)
+        return (tuple(value) if isinstance(value, list) else value) == default  # JSON keeps a tuple as a list
+
+    used = [name for name, (_, through) in removed.items()
+            if not off(name) and (through is None or not off(through))]
+    if used:
+        settings = ", ".join(f"{name}={config[name]!r}" for name in used)
+        kind = "an option" if len(used) == 1 else "options"
+        raise ValueError(f"{what} uses {settings}, {kind} removed after commit {REMOVED_AT}; "
+                         f"load it with that commit's rili")
+    return {key: value for key, value in config.items() if key not in removed}
+
+
+def removed_note(names: list[str], removed_options: dict[str, Any]) -> str:
+    """For an error on unknown options: which of ``names`` are among ``removed_options`` (empty: none)."""
+    removed = [name for name in names if name in removed_options]
+    return f" ({', '.join(removed)}: removed after commit {REMOVED_AT})" if removed else ""
+
+
 def saved_config(config: dict[str, Any]) -> dict[str, Any]:
     """A whole configuration as an earlier version saved it (a checkpoint's, a run's ``run.json``),
     completed: the keys it lacks get :class:`AgentConfig`'s defaults, the paper's, because that is
     what the code did before each of them existed (every later mechanism is off there), not the
-    value today's recipe would give them. Configurations from before recipes are ``paper``'s."""
-    return {**AgentConfig().to_dict(), "recipe": "paper", **config}
+    value today's recipe would give them. Configurations from before recipes are ``paper``'s.
+    Removed options are dropped where they were off, an error where not (:func:`drop_removed_options`)."""
+    return {**AgentConfig().to_dict(), "recipe": "paper", **drop_removed_options(config, REMOVED_OPTIONS)}
 
 
 def make_config(algorithm: str, recipe: str | None = None, env: str | None = None, **overrides: Any) -> AgentConfig:
@@ -378,7 +321,8 @@ def make_config(algorithm: str, recipe: str | None = None, env: str | None = Non
     fields = {f.name for f in dataclasses.fields(AgentConfig)}
     unknown = sorted(set(overrides) - fields)
     if unknown:
-        raise ValueError(f"unknown agent parameter(s) {unknown}; accepted: {', '.join(sorted(fields))}")
+        raise ValueError(f"unknown agent parameter(s) {unknown}{removed_note(unknown, REMOVED_OPTIONS)}; "
+                         f"accepted: {', '.join(sorted(fields))}")
     base = {**RECIPES[recipe], **env_recipe(recipe, env), **ALGORITHMS[algorithm]}
     if "gamma" in overrides and "interaction_discount" not in overrides:
         base.pop("interaction_discount", None)  # the gamma asked for is the one used

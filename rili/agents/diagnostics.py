@@ -49,7 +49,7 @@ def buffer_latent_r2(agent: "Agent", samples: int = 512, seed: int = 0) -> float
     if agent.encoder is None or not agent.buffer.can_sample():
         return float("nan")
     w = agent.buffer.sample(samples, agent.config.history, np.random.default_rng(seed))
-    z = agent.policy_encoder(w.history.to(agent.device)).cpu().numpy()  # the z the policy reads
+    z = agent.encoder(w.history.to(agent.device)).cpu().numpy()
     return probe_r2(z, w.strategy.numpy(), seed)
 
 

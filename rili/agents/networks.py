@@ -335,25 +335,18 @@ class TwinCritic(nn.Module):
     runs as one batched matmul (``baddbmm``) instead of two. Member e is exactly the MLP
     ``x -> relu(x W0[e] + b0[e]) -> relu(. W1[e] + b1[e]) -> . W2[e] + b2[e]``, initialised as two
     ``nn.Linear`` MLPs q1 and q2 would be (the same random draws in the same order).
-
-    With ``fourier_features`` F > 0 both members also read sin and cos of ``[x, a] @ B``, B an
-    (in + act, F) matrix of N(0, ``fourier_scale``^2) entries drawn once, after the weights, and kept.
     """
 
     members = 2
 
-    def __init__(self, in_dim: int, act_dim: int, hidden: int, layer_norm: bool = False,
-                 fourier_features: int = 0, fourier_scale: float = 3.0) -> None:
+    def __init__(self, in_dim: int, act_dim: int, hidden: int, layer_norm: bool = False) -> None:
         super().__init__()
         self.layer_norm = layer_norm
-        width = in_dim + act_dim + 2 * fourier_features
-        nets = [[m for m in mlp(width, hidden, 1) if isinstance(m, nn.Linear)] for _ in range(self.members)]
+        nets = [[m for m in mlp(in_dim + act_dim, hidden, 1) if isinstance(m, nn.Linear)] for _ in range(self.members)]
         self.weights = nn.ParameterList(
             nn.Parameter(torch.stack([net[i].weight.detach().t() for net in nets]).contiguous()) for i in range(3))
         self.biases = nn.ParameterList(
             nn.Parameter(torch.stack([net[i].bias.detach() for net in nets]).unsqueeze(1)) for i in range(3))
-        self.register_buffer("frequencies", torch.randn(in_dim + act_dim, fourier_features) * fourier_scale
-                             if fourier_features else None)
 
     def forward(self, x: torch.Tensor, a: torch.Tensor, grad_weights: bool = True) -> torch.Tensor:
         """Q of both members for a batch (B, in) of inputs and (B, act) of actions: (2, B).
@@ -361,9 +354,6 @@ class TwinCritic(nn.Module):
         With ``grad_weights=False`` gradients reach only the inputs (the actor's step).
         (Unpacks as ``q1, q2 = critic(x, a)``.)"""
         xa = torch.cat([x, a], dim=-1)
-        if self.frequencies is not None:
-            phase = xa @ self.frequencies
-            xa = torch.cat([xa, phase.sin(), phase.cos()], dim=-1)
         h = xa.unsqueeze(0).expand(self.members, *xa.shape)
         (w0, w1, w2), (b0, b1, b2) = self.weights, self.biases
         if not grad_weights:

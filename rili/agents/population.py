@@ -145,9 +145,7 @@ class Population:
         self.log_alpha = stacked_of[id(lead.log_alpha)] = stacked_views([m.log_alpha for m in members])
         self._targets = [p for n, p in self.params.items() if n.startswith("nets.critic_target.")]
         self._critics = [p for n, p in self.params.items() if n.startswith("nets.critic.")]
-        self._policy_encoder = [p for n, p in self.params.items() if n.startswith("nets.policy_encoder.")]
-        self._encoder = [p for n, p in self.params.items() if n.startswith("nets.encoder.")]
-        # Buffers too (a Fourier critic's frequencies differ by member): each member runs with its own.
+        # Buffers too: each member runs with its own.
         for name in nets:
             per_member = [dict(m.modules()[name].named_buffers()) for m in members]
             for bname in per_member[0]:
@@ -160,7 +158,6 @@ class Population:
             own = [getattr(m, attr) for m in members]
             group = own[0].param_groups[0]
             params = [stacked_of[id(p)] for p in group["params"]]
-            # Adam with decoupled_weight_decay is AdamW: one class covers both.
             optimiser = torch.optim.Adam(params, **own[0].defaults)
             for i, p in enumerate(params):
                 states = [o.state.get(o.param_groups[0]["params"][i], {}) for o in own]
@@ -207,9 +204,6 @@ class Population:
         if len(due) != 1:
             raise RuntimeError(f"members out of lockstep: updates due {sorted(due)}")
         n = due.pop()
-        if self.interactions_done in self.config.reset_at:  # each member's store reset its networks, in its slices:
-            for attr in ("actor_opt", "critic_opt", "alpha_opt"):  # the stacked optimisers forget their moments too
-                self.optimisers[attr].state.clear()
         sums: dict[str, torch.Tensor] = {}
         for _ in range(n):
             for key, value in self.update().items():
@@ -236,9 +230,6 @@ class Population:
             latent_loss.sum().backward()  # members are independent: each slice gets its own gradient
             optimiser.step()
             z, z_next, stats["decoder_loss"] = z.detach(), z_next.detach(), latent_loss.detach()
-            if lead.policy_encoder is not lead.encoder:
-                with torch.no_grad():
-                    z, z_next = self._per_member(lead.policy_encoder.pair)(p, w["window"])
         elif cfg.latent == "oracle":
             z, z_next = w["strategy"], w["next_strategy"]
         else:
@@ -255,16 +246,11 @@ class Population:
         a = w["actions"].reshape(s, b * h, -1)
         alpha = self.log_alpha.exp().detach()
         noise_next = torch.stack([torch.randn((b * h, lead.act_dim), generator=m.torch_rng) for m in members]).to(dev)
-        weights = lead.transition_weights(torch.stack([windows.weights for windows in sampled]))
-        critic_loss, errors = self._per_member(lead.critic_loss)(p, x, a, x_next, rewards.reshape(s, -1), noise_next,
-                                                                 alpha, *(() if weights is None else (weights,)))
+        critic_loss = self._per_member(lead.critic_loss)(p, x, a, x_next, rewards.reshape(s, -1), noise_next, alpha)
         optimiser = self.optimisers["critic_opt"]
         optimiser.zero_grad(set_to_none=True)
         critic_loss.sum().backward()
         optimiser.step()
-        if cfg.replay_priority > 0:
-            for m, windows, e in zip(members, sampled, errors.view(s, b, h).mean(-1)):
-                m.buffer.update_priorities(windows.index, e)
 
         noise = torch.stack([torch.randn((b * h, lead.act_dim), generator=m.torch_rng) for m in members]).to(dev)
         actor_loss, alpha_loss = self._per_member(lead.actor_loss)(p, x, noise, alpha, self.log_alpha)
@@ -278,8 +264,6 @@ class Population:
 
         with torch.no_grad():
             torch._foreach_lerp_(self._targets, self._critics, cfg.tau)
-            if self._policy_encoder:
-                torch._foreach_lerp_(self._policy_encoder, self._encoder, cfg.policy_encoder_tau)
         for m in members:
             m.updates_done += 1
         stats.update(critic_loss=critic_loss.detach(), actor_loss=actor_loss.detach(), alpha=alpha)
