@@ -1,6 +1,6 @@
 """RILI-Transfer's options on experiment 2's agent: several runs with the new partner, summarised.
 
-    python benchmarks/transfer_options.py driving --runs-dir runs/exp2 --set replay=0.5 latent_updates=40
+    python benchmarks/transfer_options.py driving --runs-dir runs/exp2 --set latent_updates=40
 
 trains (or reuses, in ``--runs-dir``) experiment 2's RILI agent for ENV at ``--budget`` (seed 0, as
 ``rili experiment new-partner`` trains it), then adapts it to the ``new`` partner by RILI-Transfer ``--runs``

@@ -123,7 +123,7 @@ def test_fill_order_rebuilds_any_tower_from_any_distances():
 def test_transfer_learner_is_rili_transfer_step_for_step(models):
     """With a simulated person, the app's split learner gives exactly Transfer.interact's rewards."""
     from rili.agents.bank import build_bank
-    from rili.agents.transfer import Transfer, TransferConfig
+    from rili.agents.transfer import Transfer
 
     base = models.model("transfer").agent
     bank = build_bank(base.buffer, 8, seed=3)  # as Transfer(seed=3) builds it; small: k-means is slow
@@ -133,8 +133,6 @@ def test_transfer_learner_is_rili_transfer_step_for_step(models):
     learner = TransferLearner(copy.deepcopy(base), bank, seed=3)
     # simulate_person seeds its person like Transfer seeds its env (reset(seed=seed)).
     assert simulate_person(learner, "ends-in", 12, seed=3) == expected
-    with pytest.raises(ValueError, match="policy_arm=True is for simulated partners"):
-        TransferLearner(copy.deepcopy(base), bank, seed=3, config=TransferConfig(policy_arm=True))
 
 
 @pytest.mark.parametrize("condition", ["transfer", "sili"])

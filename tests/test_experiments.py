@@ -328,8 +328,8 @@ def test_the_transfer_options_benchmark_repeats_the_experiments_transfer_runs(sm
     same = benchmark()
     assert same["runs"] == BUDGETS["smoke"].adapt_runs and same["options"] == BUDGETS["smoke"].transfer
     assert same["all"] == pytest.approx(transfer.groupby("interaction").reward.mean().mean(), abs=0.06)
-    replayed = benchmark("replay=0.5")
-    assert replayed["options"]["replay"] == 0.5 and replayed["all"] != same["all"]
+    smaller = benchmark("bank_size=3")  # smoke's own: 5
+    assert smaller["options"]["bank_size"] == 3 and smaller["all"] != same["all"]
 
 
 def test_within_tolerance_finds_where_the_running_mean_reaches_and_stays_near_the_end():

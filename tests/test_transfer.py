@@ -14,7 +14,7 @@ import torch
 
 from rili.agents import Agent
 from rili.agents.adapt import METHODS, adapt, partner_env_kwargs
-from rili.agents.bank import REPERTOIRE_STREAM, agent_bank, build_bank, repertoire
+from rili.agents.bank import build_bank
 from rili.agents.transfer import Transfer
 from rili.cli import main
 
@@ -68,35 +68,6 @@ def test_bank_is_diverse(tiny_agent):
     assert spread > random_spread
 
 
-def test_the_repertoire_is_the_trained_policys_own_play_with_each_original_partner(tiny_agent):
-    before = {name: weights(getattr(tiny_agent, name)) for name in ("actor", "encoder", "decoder")}
-    played = repertoire(tiny_agent, 30, seed=2)  # rounded up to two streams per partner
-    assert len(played) == 3 * 2 * REPERTOIRE_STREAM
-    assert played.partner_names == ["dynamics1", "dynamics2", "dynamics3"]
-    assert played.position[:2 * REPERTOIRE_STREAM].tolist() == list(range(REPERTOIRE_STREAM)) * 2
-    # Stream 1 of dynamics2 is the agent's mean-action rollout with that partner alone, seeded 2 * 1000 + 1.
-    expected = tiny_agent.rollout(tiny_agent.make_env(partner="dynamics2", switch_prob=0.0), REPERTOIRE_STREAM,
-                                  seed=2001, policy="mean")["actions"]
-    start = 3 * REPERTOIRE_STREAM
-    np.testing.assert_allclose(played.actions[start:start + REPERTOIRE_STREAM].numpy(), np.stack(expected), atol=1e-6)
-    for name in before:  # nothing is learned
-        assert same(weights(getattr(tiny_agent, name)), before[name])
-    with pytest.raises(ValueError, match="at least 1"):
-        repertoire(tiny_agent, 0)
-
-
-def test_transfer_picks_its_bank_from_the_repertoire_when_asked(tiny_agent):
-    from rili.agents.transfer import TransferConfig
-
-    env = tiny_agent.make_env(**partner_env_kwargs(tiny_agent, "new"))
-    transfer = Transfer(copy.deepcopy(tiny_agent), env, bank_size=6, repertoire=20, seed=4)
-    played = repertoire(tiny_agent, 20, seed=4)
-    assert torch.equal(transfer.bank.actions, build_bank(played, 6, seed=4).actions)
-    assert not torch.equal(transfer.bank.actions, build_bank(tiny_agent.buffer, 6, seed=4).actions)
-    with pytest.raises(ValueError, match="repertoire must be >= 0"):
-        TransferConfig(repertoire=-1)
-
-
 def test_transfer_freezes_the_policy_and_adapts_the_latent_model(tiny_agent):
     before = {name: weights(getattr(tiny_agent, name)) for name in ("actor", "critic", "critic_target",
                                                                       "encoder", "decoder")}
@@ -130,53 +101,6 @@ def test_transfer_executes_the_banks_best_trajectory(tiny_agent):
         assert not record["explored"]
         assert record["choice"] == best
         np.testing.assert_allclose(record["actions"], transfer.bank.actions[best].numpy(), atol=1e-6)
-
-
-@pytest.mark.parametrize("env, recipe, partner", [("circle", "paper", "new"), ("circle", "default", "new"),
-                                                   ("tower", "default", "ends-in")])  # Tower's z: a belief
-def test_the_lookahead_reads_z_from_the_history_with_the_row_appended(tiny_agent, env, recipe, partner):
-    """next_latents(z)[r] is the z the encoder gives once row r, with the rewards the decoder predicts for it,
-    has been played: the same history, shifted by one, as the buffer would hold it."""
-    from rili.envs.core import InteractionRecord
-
-    agent = tiny_agent if recipe == "paper" else Agent(env, "rili", seed=0, **{**TINY, "recipe": recipe})
-    if recipe == "default":
-        agent.learn(30, progress=False)
-    transfer = Transfer(copy.deepcopy(agent), agent.make_env(**partner_env_kwargs(agent, partner)), bank_size=6,
-                        seed=2, lookahead=0.5)
-    for _ in range(5):  # more than k = history interactions, so the oldest drops out
-        transfer.interact()
-    z = transfer.latent({})
-    next_latents, predicted = transfer.next_latents(z), transfer.predicted_rewards(z)
-    bank = transfer.bank
-    for row in (0, 3, 5):
-        played = copy.deepcopy(transfer.buffer)
-        played.add(InteractionRecord(obs=bank.obs[row].numpy(), next_obs=bank.next_obs[row].numpy(),
-                                     actions=bank.actions[row].numpy(),
-                                     rewards=(predicted[row] / played.reward_scale).numpy(),
-                                     strategy=np.zeros(transfer.env.strategy_dim), partner=partner, info={}))
-        expected = transfer.agent.decoder_latent(played.recent_history(transfer.agent.config.history))
-        torch.testing.assert_close(next_latents[row], expected, rtol=1e-5, atol=1e-5)
-
-
-def test_the_lookahead_adds_the_best_next_rows_predicted_reward(tiny_agent):
-    transfer = Transfer(copy.deepcopy(tiny_agent), tiny_agent.make_env(partner="new"), bank_size=5, seed=4,
-                        lookahead=0.7, epsilon=0.0)
-    for _ in range(3):
-        record = transfer.interact()
-        assert record["choice"] == int(torch.argmax(record["scores"]))
-    z = transfer.latent({})
-    now = transfer.predicted_rewards(z).sum(-1)
-    decoder, inputs = transfer.agent.decoder, transfer.bank.inputs
-    with torch.no_grad():
-        best_after = torch.stack([decoder(inputs, z_next.expand(len(inputs), -1)).sum(-1).max()
-                                  for z_next in transfer.next_latents(z)])
-    torch.testing.assert_close(transfer.scores(z), now + 0.7 * best_after)
-    plain = Transfer(transfer.agent, tiny_agent.make_env(partner="new"), bank=transfer.bank)
-    torch.testing.assert_close(plain.scores(z), now)  # lookahead 0, the paper's: the next interaction alone
-    for bad in (-0.1, float("nan")):
-        with pytest.raises(ValueError, match="lookahead"):
-            Transfer(tiny_agent, tiny_agent.make_env(partner="new"), bank=transfer.bank, lookahead=bad)
 
 
 @pytest.mark.parametrize("refresh", [True, False])
@@ -237,24 +161,6 @@ def test_remembered_rows_are_scored_by_the_reward_they_earned(tiny_agent):
     assert Transfer(tower, tower.make_env(partner="ends-in"), bank_size=3).remember_rows
 
 
-def test_replay_mixes_the_original_partners_into_each_batch(tiny_agent, monkeypatch):
-    agent = copy.deepcopy(tiny_agent)
-    transfer = Transfer(agent, agent.make_env(partner="new"), bank_size=5, replay=0.5, latent_updates=2)
-    drawn, batches = [], []  # (buffer, windows) of every sample; size of every Equation 1 batch
-    for name, buffer in (("new", transfer.buffer), ("original", agent.buffer)):
-        monkeypatch.setattr(buffer, "sample", lambda b, k, rng, name=name, sample=buffer.sample:
-                            drawn.append((name, b)) or sample(b, k, rng))
-    update = agent.latent_update
-    monkeypatch.setattr(agent, "latent_update", lambda w: batches.append(len(w.index)) or update(w))
-    for _ in range(3):
-        transfer.interact()
-    # No update after the first interaction (a window needs two), then 2 per interaction of 4 + 4 windows.
-    assert batches == [8] * 4
-    assert drawn == [("new", 4), ("original", 4)] * 4
-    with pytest.raises(ValueError, match="replay"):
-        Transfer(agent, agent.make_env(partner="new"), replay=1.0)
-
-
 def test_exploration_schedule(tiny_agent):
     transfer = Transfer(tiny_agent, tiny_agent.make_env(partner="new"), bank_size=5, epsilon=0.4,
                         explore_interactions=10)
@@ -266,11 +172,8 @@ def test_exploration_schedule(tiny_agent):
     assert all(always.interact()["explored"] for _ in range(5))
     with pytest.raises(ValueError, match="epsilon"):
         Transfer(tiny_agent, tiny_agent.make_env(partner="new"), epsilon=1.5)
-    for option, match in ((dict(arm_epsilon=-0.1), "arm_epsilon must lie in"),
-                          (dict(arm_rate=0.0), "arm_rate must lie in"), (dict(arm_rate=float("nan")), "arm_rate"),
-                          (dict(remember_rows="yes"), "remember_rows must be")):
-        with pytest.raises(ValueError, match=match):
-            Transfer(tiny_agent, tiny_agent.make_env(partner="new"), **option)
+    with pytest.raises(ValueError, match="remember_rows must be"):
+        Transfer(tiny_agent, tiny_agent.make_env(partner="new"), remember_rows="yes")
 
 
 def test_transfer_state_round_trips_everything(tiny_agent):
@@ -279,7 +182,7 @@ def test_transfer_state_round_trips_everything(tiny_agent):
     import io
 
     original = Transfer(copy.deepcopy(tiny_agent), tiny_agent.make_env(partner="new"), seed=5, bank_size=6,
-                        epsilon=0.5, explore_interactions=8, replay=0.5, remember_rows=True)
+                        epsilon=0.5, explore_interactions=8, remember_rows=True)
     for _ in range(3):
         original.interact()
     blob = io.BytesIO()
@@ -299,6 +202,45 @@ def test_transfer_state_round_trips_everything(tiny_agent):
         restored.load_state_dict({"format": "something else"})
 
 
+# RILI-Transfer's options removed after commit 7c8dfa9 at their old defaults (off), as a state saved then holds them.
+OLD_TRANSFER_OFF = {"replay": 0.0, "repertoire": 0, "lookahead": 0.0, "policy_arm": False, "arm_epsilon": 0.1,
+                    "arm_rate": 0.1}
+
+
+def test_a_transfer_state_saved_with_the_removed_options_off_goes_on_as_saved(tiny_agent):
+    """A state of commit 7c8dfa9 (its config holds every option it had, and its policy arm's keys) continues exactly
+    where the removed options were off; where one was in use, the error names it and the commit."""
+    import io
+
+    from rili.agents.transfer import REMOVED_TRANSFER_OPTIONS, TransferConfig
+
+    assert set(OLD_TRANSFER_OFF) == set(REMOVED_TRANSFER_OPTIONS)
+    assert not set(OLD_TRANSFER_OFF) & set(TransferConfig().to_dict())
+    original = Transfer(copy.deepcopy(tiny_agent), tiny_agent.make_env(partner="new"), seed=5, bank_size=6,
+                        explore_interactions=8)
+    for _ in range(3):
+        original.interact()
+    blob = io.BytesIO()
+    torch.save(original.state_dict(), blob)
+    state = torch.load(io.BytesIO(blob.getvalue()), weights_only=False)
+    state = {**state, "config": {**state["config"], **OLD_TRANSFER_OFF}, "resumed": None,
+             "arm_values": [float("nan")] * 2}
+    restored = Transfer(copy.deepcopy(tiny_agent), tiny_agent.make_env(partner="new"), seed=0, bank_size=4)
+    for option, value in (("policy_arm", True), ("replay", 0.5), ("lookahead", 0.5), ("repertoire", 200)):
+        with pytest.raises(ValueError, match=f"uses {option}={value!r}, an option removed after commit 7c8dfa9") as error:
+            restored.load_state_dict({**state, "config": {**state["config"], option: value}})
+        assert "\n" not in str(error.value)
+    # arm_epsilon and arm_rate acted through policy_arm alone: at another value with it off they did nothing
+    restored.load_state_dict({**state, "config": {**state["config"], "arm_epsilon": 0.5, "arm_rate": 1.0}})
+    assert restored.config == original.config and restored.interactions_done == 3
+    for _ in range(3):
+        a, b = original.interact(), restored.interact()
+        assert (a["choice"], a["explored"], a["reward"]) == (b["choice"], b["explored"], b["reward"])
+    with pytest.raises(ValueError, match=r"unknown RILI-Transfer option\(s\) replay \(replay: removed after commit "
+                                         r"7c8dfa9\)"):
+        TransferConfig.make(replay=0.5)
+
+
 def test_transfer_options_live_in_one_config(tiny_agent):
     from rili.agents.transfer import TransferConfig
 
@@ -308,56 +250,6 @@ def test_transfer_options_live_in_one_config(tiny_agent):
     assert transfer.config == TransferConfig(bank_size=5, epsilon=0.2) and len(transfer.bank) == 5
     with pytest.raises(ValueError, match="unknown RILI-Transfer option.*bank_size"):
         Transfer(tiny_agent, tiny_agent.make_env(partner="new"), bank=transfer.bank, banksize=5)
-
-
-def test_with_the_policy_arm_the_bank_and_the_resumed_policy_play_one_stream_and_both_learn_from_it(tiny_agent):
-    """policy_arm: the bank's rows and a RILI-Resume copy of the policy take turns in one stream with the new partner;
-    every interaction, whichever arm played it, enters both buffers, and the resumed policy trains on them all."""
-    frozen = copy.deepcopy(tiny_agent)
-    transfer = Transfer(frozen, tiny_agent.make_env(partner="new"), seed=4, bank_size=6, policy_arm=True,
-                        arm_epsilon=0.0)
-    records = [transfer.interact() for _ in range(8)]
-    arms = [r["arm"] for r in records]
-    assert arms[:2] == ["bank", "policy"]  # each arm once, then the better one
-    for record in records:
-        assert (record["choice"] >= 0) == (record["arm"] == "bank")
-    resumed = transfer.resumed
-    assert resumed is not frozen and resumed.env is transfer.env
-    assert resumed.buffer.total == transfer.buffer.total == 8
-    np.testing.assert_array_equal(resumed.buffer.rewards[:8], transfer.buffer.rewards[:8])
-    assert transfer.env.interaction_index == 7  # one partner stream, not one per arm
-    assert same(weights(frozen.actor), weights(tiny_agent.actor))  # the bank's policy stays frozen
-    assert not same(weights(resumed.actor), weights(tiny_agent.actor))  # the resumed one learns
-    # The arm of each interaction is the one with the higher discounted mean reward of its plays.
-    rewards = {arm: [r["reward"] for r in records if r["arm"] == arm] for arm in ("bank", "policy")}
-    for arm, value in zip(("bank", "policy"), transfer.arm_values):
-        expected = rewards[arm][0]
-        for reward in rewards[arm][1:]:
-            expected += transfer.config.arm_rate * (reward - expected)
-        assert value == pytest.approx(expected)
-    assert transfer.choose_arm() == int(transfer.arm_values[1] > transfer.arm_values[0])
-
-
-def test_a_transfer_state_with_the_policy_arm_round_trips_the_resumed_policy(tiny_agent):
-    import io
-
-    def make(**options):
-        return Transfer(copy.deepcopy(tiny_agent), tiny_agent.make_env(partner="new"), seed=5, bank_size=6,
-                        **options)
-
-    original = make(policy_arm=True, arm_epsilon=0.5)
-    for _ in range(4):
-        original.interact()
-    blob = io.BytesIO()
-    torch.save(original.state_dict(), blob)
-    restored = make(policy_arm=True)
-    restored.load_state_dict(torch.load(io.BytesIO(blob.getvalue()), weights_only=False))
-    for _ in range(4):
-        a, b = original.interact(), restored.interact()
-        assert (a["arm"], a["choice"], a["reward"]) == (b["arm"], b["choice"], b["reward"])
-    assert same(weights(original.resumed.actor), weights(restored.resumed.actor))
-    with pytest.raises(ValueError, match="policy_arm=True, this one has policy_arm=False"):
-        make().load_state_dict(original.state_dict())
 
 
 @pytest.mark.parametrize("method", ["scratch", "resume"])
@@ -444,7 +336,7 @@ def test_cli_adapt(tiny_run, tmp_path, method, capsys):
     argv = ["adapt", str(tiny_run), "--partner", "new", "--method", method, "--interactions", "6", "--seed", "1",
             "--out", str(out), "--no-progress", "--bank-size", "5"]
     if method == "transfer":
-        argv += ["--repertoire", "20", "--lookahead", "0.5", "--policy-arm", "--arm-epsilon", "0.5"]
+        argv += ["--epsilon", "0.5", "--latent-updates", "2"]
     assert main(argv) == 0
     assert "mean reward" in capsys.readouterr().out
     with open(out / "rewards.csv", newline="") as f:
@@ -455,14 +347,11 @@ def test_cli_adapt(tiny_run, tmp_path, method, capsys):
     agent = Agent.load(out)
     if method == "transfer":
         assert (out / "transfer.pt").exists()
-        assert set(rows[0]) == {"interaction", "reward", "arm", "choice", "explored"}
-        assert [r["arm"] for r in rows[:2]] == ["bank", "policy"]  # each arm's first play
-        assert all((int(r["choice"]) >= 0) == (r["arm"] == "bank") for r in rows)
+        assert set(rows[0]) == {"interaction", "reward", "choice", "explored"}
+        assert all(0 <= int(r["choice"]) < 5 for r in rows)
         state = torch.load(out / "transfer.pt", weights_only=False)
-        config = state["config"]
-        assert (config["repertoire"], config["lookahead"], config["policy_arm"], config["arm_epsilon"]) == \
-            (20, 0.5, True, 0.5)
-        assert state["resumed"]["counters"]["interactions"] == 6
+        assert (state["config"]["bank_size"], state["config"]["epsilon"], state["latent_updates"]) == (5, 0.5, 2)
+        assert state["interactions"] == 6
     else:
         assert agent.interactions_done == 6
 
@@ -482,8 +371,8 @@ def test_transfer_adapts_to_the_new_partner_faster_than_scratch(circle_rili_dyna
     """The paper's second experiment in miniature: from a RILI trained on Dynamics 1-3, Circle's
     `new` partner. Over the first 100 interactions RILI-Transfer (default settings, the paper's
     procedure) earns more than RILI-Scratch, in the mean over three paired seeds (a seed gives
-    both the same initial partner). Measured: Transfer -947, Scratch -1082 (with replay=0.5
-    Transfer -896); over 15 paired runs of 3 such agents Transfer won 12 (15 with replay)."""
+    both the same initial partner). Measured: Transfer -947, Scratch -1082; over 15 paired runs of 3 such agents
+    Transfer won 12 (with replay=0.5, an option until commit 7c8dfa9: -896, and 15)."""
     agent = circle_rili_dynamics123
     seeds = (200, 201, 202)
     means = {method: float(np.mean([adapt(agent, "new", method, interactions=100, seed=s, progress=False)
@@ -554,23 +443,3 @@ def test_the_new_partner_benchmark_takes_transfer_options_and_names_a_wrong_one(
     assert wrong.returncode != 0
     assert "unknown RILI-Transfer option(s) explore" in wrong.stderr and "explore_interactions" in wrong.stderr
 
-
-def test_the_bank_bound_benchmark_plays_the_best_row_of_each_bank(tiny_run):
-    """benchmarks/bank_bound.py: for each bank source one JSON line; the myopic oracle earns at least what any single
-    row of the bank would have earned in the first interaction, and the sources give different banks."""
-    done = benchmark("bank_bound.py", str(tiny_run), "--repertoire", "0", "20", "--bank-size", "4", "--runs", "1",
-                     "--interactions", "1")
-    rows = [json.loads(line) for line in done.stdout.strip().splitlines()]
-    assert [row["repertoire"] for row in rows] == [0, 20]
-    agent = Agent.load(tiny_run)
-    for row in rows:
-        bank = agent_bank(agent, 4, 0, row["repertoire"])
-        env = agent.make_env(**partner_env_kwargs(agent, "new"))
-        firsts = []
-        for actions in bank.actions.double().numpy():
-            env.reset(seed=0)
-            firsts.append(sum(env.step(a)[1] for a in actions))
-        assert row["all"] == pytest.approx(max(firsts), abs=0.06)
-    assert rows[0]["all"] != rows[1]["all"]
-    wrong = benchmark("bank_bound.py", str(tiny_run), "--runs", "0", check=False)
-    assert wrong.returncode == 2 and "--runs" in wrong.stderr

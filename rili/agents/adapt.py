@@ -63,7 +63,7 @@ class AdaptResult:
     def save(self, out: str | os.PathLike) -> Path:
         """Write ``rewards.csv``, ``rewards.png`` and ``checkpoint.pt`` (plus ``transfer.pt``) into ``out``."""
         out = Path(out)
-        columns = ["interaction", "reward"] + (["arm", "choice", "explored"] if self.transfer is not None else [])
+        columns = ["interaction", "reward"] + (["choice", "explored"] if self.transfer is not None else [])
         text = io.StringIO()
         writer = csv.writer(text)
         writer.writerow(columns)
@@ -71,7 +71,7 @@ class AdaptResult:
             row = [i + 1, f"{reward:.6g}"]
             if self.transfer is not None:
                 record = self.records[i]
-                row += [record["arm"], record["choice"], int(record["explored"])]
+                row += [record["choice"], int(record["explored"])]
             writer.writerow(row)
         atomic_write_text(out / "rewards.csv", text.getvalue())
         plot_rewards(self.rewards, out / "rewards.png",

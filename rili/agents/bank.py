@@ -2,7 +2,7 @@
 
 The bank is what RILI-Transfer executes with a new partner (a trajectory's actions, open
 loop) and what its decoder ranks under the predicted z (:meth:`rili.agents.transfer.Transfer.scores`).
-The buffer is the training's (the paper's) or the trained policy's :func:`repertoire`.
+The buffer is the training's, as in the paper.
 """
 
 from __future__ import annotations
@@ -38,33 +38,6 @@ class TrajectoryBank:
     @classmethod
     def from_state_dict(cls, state: dict[str, Any]) -> "TrajectoryBank":
         return cls(**state)
-
-
-REPERTOIRE_STREAM = 20  # interactions from each fresh start: enough for the policy to settle with its partner
-
-
-def repertoire(agent: Agent, interactions: int, seed: int = 0) -> InteractionBuffer:
-    """The trained policy's own interactions with each partner it was trained with, as a buffer.
-
-    ``interactions`` per partner (rounded up to whole streams), with its mean action, no switching, in streams of
-    ``REPERTOIRE_STREAM`` interactions from fresh starts (stream s of a partner seeded with ``seed * 1000 + s``).
-    Nothing is learned. The training buffer also holds the early, random and exploring interactions; this holds
-    what the finished policy does, for every partner, from many starting strategies.
-    """
-    if interactions < 1:
-        raise ValueError(f"repertoire interactions must be at least 1, got {interactions}")
-    streams = -(-interactions // REPERTOIRE_STREAM)
-    partners = list(agent.env.partners)
-    played = InteractionBuffer(len(partners) * streams * REPERTOIRE_STREAM, agent.horizon, agent.obs_dim,
-                               agent.act_dim, agent.env.strategy_dim, agent.config.reward_scale)
-    for partner in partners:
-        env = agent.make_env(partner=partner, switch_prob=0.0)
-        for s in range(streams):
-            played.start_stream()
-            for record in agent.rollout(env, REPERTOIRE_STREAM, seed=seed * 1000 + s, policy="mean")["records"]:
-                played.add(record)
-        env.close()
-    return played
 
 
 def build_bank(buffer: InteractionBuffer, size: int, seed: int = 0) -> TrajectoryBank:
@@ -105,8 +78,6 @@ def build_bank(buffer: InteractionBuffer, size: int, seed: int = 0) -> Trajector
                           inputs=torch.from_numpy(points[chosen]).float())
 
 
-def agent_bank(agent: Agent, size: int, seed: int = 0, repertoire_interactions: int = 0) -> TrajectoryBank:
-    """``agent``'s bank of ``size``: k-means over its training buffer (``repertoire_interactions`` 0, the paper's)
-    or over its :func:`repertoire` of that many interactions per partner, both seeded with ``seed``."""
-    source = repertoire(agent, repertoire_interactions, seed) if repertoire_interactions else agent.buffer
-    return build_bank(source, size, seed=seed)
+def agent_bank(agent: Agent, size: int, seed: int = 0) -> TrajectoryBank:
+    """``agent``'s bank of ``size``: k-means over its training buffer, seeded with ``seed``."""
+    return build_bank(agent.buffer, size, seed=seed)

@@ -201,9 +201,6 @@ class TransferLearner(Learner):
     def __init__(self, agent: Agent, bank: TrajectoryBank, seed: int = 0, config: TransferConfig | None = None) -> None:
         super().__init__(agent)
         config = TransferConfig.make(config, buffer_size=min(agent.config.buffer_size, PERSON_BUFFER))
-        if config.policy_arm:  # its closed-loop policy acts step by step; a person is shown a whole plan
-            raise ValueError("the app's RILI-Transfer proposes bank rows only: policy_arm=True is for simulated "
-                             "partners (rili adapt, the experiments)")
         self.transfer = Transfer(agent, self.env, config, seed=seed, bank=bank)
 
     @property

@@ -173,7 +173,7 @@ def make_bank(agent: Agent) -> TrajectoryBank:
     """RILI-Transfer's bank for ``agent`` with :class:`TransferConfig`'s defaults, seed 0 (a property of the model,
     the same for every session)."""
     config = TransferConfig()
-    return agent_bank(agent, config.bank_size, seed=0, repertoire_interactions=config.repertoire)
+    return agent_bank(agent, config.bank_size, seed=0)
 
 
 def save_bank(bank: TrajectoryBank, path: Path) -> None:

@@ -26,23 +26,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--explore-interactions", type=int, default=defaults.explore_interactions,
                         help=f"transfer: interactions over which epsilon decays to 0 (default "
                              f"{defaults.explore_interactions})")
-    parser.add_argument("--replay", type=float, default=defaults.replay,
-                        help="transfer: fraction of each encoder/decoder batch replayed from the original partners")
     parser.add_argument("--latent-updates", type=int, default=defaults.latent_updates,
                         help="transfer: encoder/decoder steps after each interaction (default: the agent's "
                              "updates_per_step x H)")
-    parser.add_argument("--repertoire", type=int, default=defaults.repertoire,
-                        help="transfer: pick the bank from this many interactions per original partner played by the "
-                             "trained policy (default 0: from the training buffer, the paper's)")
-    parser.add_argument("--lookahead", type=float, default=defaults.lookahead,
-                        help="transfer: weight of the best next row's predicted reward after each row (default "
-                             f"{defaults.lookahead:g}; 0: the next interaction's reward alone, the paper's)")
-    parser.add_argument("--policy-arm", action="store_true",
-                        help="transfer: a RILI-Resume copy of the policy as a second arm beside the bank, chosen by "
-                             "realised reward (default off: the bank alone, the paper's)")
-    parser.add_argument("--arm-epsilon", type=float, default=defaults.arm_epsilon,
-                        help=f"transfer with --policy-arm: probability of an arm at random (default "
-                             f"{defaults.arm_epsilon:g})")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -61,9 +47,7 @@ def run(args: argparse.Namespace) -> int:
         run_dir = Path("runs") / f"pretrained-{args.run[len(PREFIX):]}"
     out = Path(args.out) if args.out else run_dir / f"adapt-{args.partner}-{args.method}-s{args.seed}"
     options = ({"bank_size": args.bank_size, "epsilon": args.epsilon,
-                "explore_interactions": args.explore_interactions, "replay": args.replay,
-                "latent_updates": args.latent_updates, "repertoire": args.repertoire,
-                "lookahead": args.lookahead, "policy_arm": args.policy_arm, "arm_epsilon": args.arm_epsilon}
+                "explore_interactions": args.explore_interactions, "latent_updates": args.latent_updates}
                if args.method == "transfer" else {})
     print(f"adapting {agent.algorithm} on {agent.env_name} to partner {args.partner} by {args.method}: "
           f"{args.interactions} interactions, into {out}")
