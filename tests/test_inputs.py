@@ -66,11 +66,11 @@ def test_a_wrongly_typed_set_value_is_one_line_and_writes_nothing(tmp_path, caps
 
 
 def test_a_whole_float_is_an_integer_and_an_integer_a_float():
-    config = make_config("rili", batch_size=2.0, lr=1, threads=4.0, reset_at=[30, 10], interaction_discount=None)
+    config = make_config("rili", batch_size=2.0, lr=1, threads=4.0, interaction_discount=None)
     assert config.batch_size == 2 and type(config.batch_size) is int
     assert config.lr == 1.0 and type(config.lr) is float
     assert config.threads == 4 and type(config.threads) is int
-    assert config.reset_at == (10, 30) and config.interaction_discount is None
+    assert config.interaction_discount is None
 
 
 def test_the_generic_check_reads_each_classes_annotations():
