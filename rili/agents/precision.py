@@ -18,13 +18,12 @@ float32, and why:
 - the master weights, the gradients they receive and Adam's moments (the optimisers step float32 tensors):
   bfloat16 keeps 8 significant bits, so a weight of 0.2 moves in steps of 0.001 and an Adam step of lr = 3e-4
   would round away;
-- the target critics' Polyak averages (tau = 0.005) and the slow policy encoder's, for the same reason;
+- the target critics' Polyak averages (tau = 0.005), for the same reason;
 - the temperature log alpha and its loss, the policy's log-probability with its tanh correction (the actor's
   outputs are cast to float32 before it: the entropy term is a sum of logs whose errors would not cancel);
 - every loss and its reduction (the networks' outputs are cast to float32 before the mean squared errors, the
-  Bellman targets, the twin minimum and the n-step sums): a mean of B x H terms must not accumulate in 8 bits;
-- the GRU's gates and state, carried across k steps, the critics' LayerNorm statistics and their random Fourier
-  features' phase (sin and cos of a phase of ~10 radians in bfloat16 would be off by ~0.04);
+  Bellman targets and the twin minimum): a mean of B x H terms must not accumulate in 8 bits;
+- the GRU's gates and state, carried across k steps, and the critics' LayerNorm statistics;
 - acting: a policy step multiplies one row, where casting the weights to bfloat16 costs more than the product,
   so :meth:`~rili.agents.Agent.act` and evaluation run float32 whatever the precision (and a checkpoint acts
   alike under either).
