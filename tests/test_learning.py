@@ -53,12 +53,13 @@ def test_rili_influences_changing_partners_better_than_sac_on_circle(paper_rili)
 
 def test_the_default_recipe_learns_faster_than_the_papers(paper_rili):
     """RILI, 600 interactions each (seed 0): the mean training cost of the last 250 interactions, and the
-    evaluation. Measured before commit 7c8dfa9, on an AMD EPYC: training 576 against the paper's 788, evaluation 487
-    against 761 (per partner 485 / 553 / 423 against 833 / 775 / 675)."""
+    evaluation. The figures move with the CPU's arithmetic: before commit 7c8dfa9 on an AMD EPYC with AVX2, training
+    576 against the paper's 788, evaluation 487 against 761; on 2026-12-24 on an AMD EPYC with AVX-512 (Zen 5),
+    training 636 against 849, evaluation 428 (464 / 317 / 502) against 730. Never moving costs 1 061."""
     agent, costs = train("rili", 600, recipe="default")
     default, paper = np.mean(costs[-250:]), np.mean(paper_rili[1][-250:])
     evaluation = evaluate(agent)
     print("training cost, last 250 interactions: default", default, "paper", paper, "evaluation", evaluation)
     assert default < paper - 100
-    assert default < 0.6 * STAND_STILL_COST
+    assert default < 0.65 * STAND_STILL_COST  # 35 % below never moving, on either CPU
     assert np.mean(list(evaluation.values())) < np.mean(list(paper_rili[0].values()))
