@@ -179,6 +179,9 @@ def test_rili_check_passes_the_example_and_fails_a_broken_one(capsys, monkeypatc
     monkeypatch.syspath_prepend(str(tmp_path))
     code, out, err = run(capsys, "check", "broken_handover:Env")
     assert code == 1 and "FAIL  Env.strategy_vector(): expected a finite vector of strategy_dim = 1" in out and "does not follow the PartnerEnv contract" in err
+    code, _, err = run(capsys, "train", "broken_handover:Env", "rili", "--out", str(tmp_path / "never"))
+    assert code == 2 and err.count("\n") == 1 and not (tmp_path / "never").exists()
+    assert "broken_handover:Env does not follow the PartnerEnv contract: Env.strategy_vector(): expected" in err
     code, _, err = run(capsys, "check", "broken_handover:Missing")
     assert code == 2 and err.count("\n") == 1 and "has no 'Missing'" in err
 

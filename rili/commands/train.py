@@ -112,6 +112,21 @@ def env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
     return kwargs
 
 
+def check_own_env(env: str | None, kwargs: dict[str, Any]) -> None:
+    """An environment of the user's own is checked against the contract before a training starts: a broken one
+    is one line naming the method at fault, not a stack trace minutes in (the built-ins are tested by the suite)."""
+    import rili.envs
+    from rili.envs.checker import PartnerEnvError
+
+    if env is None or rili.envs.short_name(rili.envs.env_id(env)) in rili.envs.ENVIRONMENTS:
+        return
+    try:
+        rili.envs.check_partner_env(rili.envs.make(env, **kwargs), interactions=2)
+    except PartnerEnvError as exc:
+        raise CLIError(f"{env} does not follow the PartnerEnv contract: {exc} (`rili check {env}` runs every "
+                       "check)") from None
+
+
 def run(args: argparse.Namespace) -> int:
     from rili import runs
     from rili.agents.population import POPULATION_FILE
@@ -126,6 +141,8 @@ def run(args: argparse.Namespace) -> int:
     for option, value in (("--interactions", args.interactions), ("--checkpoint-every", args.checkpoint_every)):
         if value is not None and value < 1:
             raise CLIError(f"{option} must be at least 1, got {value}")
+    if not args.resume:
+        check_own_env(args.env, env_kwargs(args))
     if args.resume and (Path(args.resume) / POPULATION_FILE).exists():
         return _resume_population(args)
     if args.seeds is not None:
