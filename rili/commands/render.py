@@ -27,7 +27,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     import rili.envs
-    from rili.commands import CLIError
     from rili.commands.train import env_arguments
     from rili.envs.rendering import record_frames, save_gif
 
