@@ -67,7 +67,7 @@ def test_every_command_of_the_tutorial_runs(user_folder, capsys):
 @pytest.mark.slow
 def test_the_tutorials_python_runs(user_folder):
     (code,) = [b for b in blocks("python") if "Agent(" in b]
-    code = code.replace("agent.learn(1500)", "agent.learn(8, progress=False)").replace("interactions=190",
+    code = code.replace("agent.learn(1000)", "agent.learn(8, progress=False)").replace("interactions=190",
                                                                                        "interactions=2")
     exec(compile(code, str(TUTORIAL), "exec"), {})
     assert (user_folder / "handover-rili.pt").exists()
