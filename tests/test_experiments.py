@@ -9,6 +9,7 @@ import pandas as pd
 import pytest
 from scipy import stats as sps
 
+from rili.demo import stand_still_costs
 from rili.experiments import run_experiment, stats
 from rili.experiments.budgets import BUDGETS, PlannerSettings
 
@@ -274,6 +275,14 @@ def test_changing_partners_end_to_end(smoke_dir):
     assert len(counts) == 3 * len(METHODS) * len(DYNAMICS) * smoke.seeds
     for (env, *_), n in counts.items():
         assert n == smoke.eval_interactions[env]
+    # The values, not only their shape: finite; the planner, which knows the dynamics, below never moving on Circle
+    # and Driving; no method above a few times never moving (an agent whose actions or costs blew up would be).
+    bound = pd.read_csv(out / "upper-bound.csv")
+    assert np.isfinite(frame["cost"]).all() and np.isfinite(bound["cost"]).all()
+    for env in ("circle", "driving"):
+        still = np.mean(list(stand_still_costs(env, interactions=smoke.eval_interactions[env]).values()))
+        assert bound[bound["env"] == env]["cost"].mean() < still, env
+        assert frame[frame["env"] == env].groupby("method")["cost"].mean().max() < 3 * still, env
     text = analyse_csv(out / "changing-partners.csv", out / "upper-bound.csv")
     assert "average: RM, subjects = slots" in text and "upper bound" in text
     assert "partial eta^2" in (out / "stats.md").read_text()
@@ -299,6 +308,11 @@ def test_new_partner_end_to_end(smoke_dir):
     counts = frame.groupby(["env", "method", "run"]).size()
     assert len(counts) == 3 * len(METHODS) * smoke.adapt_runs
     assert (counts == smoke.adapt_interactions).all()
+    assert np.isfinite(frame["reward"]).all()
+    for env in ("circle", "driving"):  # rewards are costs' negatives: never above 0, never far below never moving
+        still = np.mean(list(stand_still_costs(env, interactions=10, partners=["new"]).values()))
+        rewards = frame[frame["env"] == env]["reward"]
+        assert (rewards <= 0).all() and rewards.mean() > -3 * still, env
     report = analyse_csv(paths["csv"])
     assert "One-way ANOVA across methods" in report and "| within 10% at | stays from |" in report
 
@@ -383,6 +397,8 @@ def test_learning_curves_end_to_end(smoke_dir):
     methods = set(zip(frame["method"], frame["recipe"]))
     assert methods == {("rili", "paper"), ("rili", "default"), ("oracle", "default")}
     assert set(frame[frame["env"] == "tower"]["partner"]) == {"bottom-up", "top-down", "middle-out-a", "middle-out-b"}
+    assert np.isfinite(frame["cost"]).all()
+    assert frame[frame["env"] == "tower"]["cost"].between(0, 800).all()  # 0: the tower right, 800: every block wrong
     assert (frame[frame["method"] == "oracle"]["latent_r2"] > 0.99).all()  # it is told the strategy
     assert frame[frame["method"] == "rili"]["latent_r2"].notna().all()
     assert paths["planner"]["tower"] == 0 and paths["planner"]["circle"] > 0
