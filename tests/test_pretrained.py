@@ -18,15 +18,10 @@ from rili.runs import resolved_config
 PACKAGE = Path(rili.__file__).resolve().parent
 NOT_COMPARED = ("device", "threads", "buffer_size")  # buffer_size: a shipped model's is its slimmed buffer's capacity
 
-# The configuration fields in which each shipped model differs from today's `default` for its environment and
-# algorithm (each was trained under the `default` of its time): what retraining with
-# `python -m rili.pretrained train --all` fixes. After retraining, remove the entries (and so the xfail marks).
-DIFFERS_FROM_DEFAULT = {
-    "circle": ("encoder_hidden", "decoder_hidden"),
-    "driving": ("encoder_hidden", "decoder_hidden", "critic_layer_norm", "latent_types"),
-    "robot": ("gamma", "interaction_discount", "per_step_decoder", "refine_latent", "encoder_per_step",
-              "decoder_sees_partner", "partner_prediction_weight", "latent_types"),
-}
+# The configuration fields in which a shipped model differs from today's `default` for its environment and algorithm,
+# where one was trained under an earlier `default`: what `python -m rili.pretrained train --only NAME` fixes. Every
+# model was remade on 2026-12-24, so none; a change of recipe that forgets to retrain fails below.
+DIFFERS_FROM_DEFAULT: dict[str, tuple[str, ...]] = {}
 
 
 def config_differences(name):
