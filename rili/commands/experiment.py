@@ -27,7 +27,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--population-size", type=int, metavar="S",
                         help="train at most S seeds of one training together, as a population in one batched "
                              "update (default: all the seeds; 1: each alone)")
-    parser.add_argument("--env", nargs="+", metavar="ENV", help="learning-curves only: circle, driving, robot, tower, or an environment of your own (module:Class)")
+    parser.add_argument("--env", nargs="+", metavar="ENV",
+                        help="learning-curves only: circle, driving, robot, tower, or an environment of your own "
+                             "(module:Class)")
     parser.add_argument("--set", nargs="+", metavar="KEY=VALUE",
                         help="precision=float32, bfloat16 or auto: every training's updates (default float32)")
 
