@@ -49,8 +49,8 @@ def stand_still_cost(env: str = "circle", interactions: int = EVAL_INTERACTIONS,
     costs = stand_still_costs(env, interactions, seed, **env_kwargs)
     return float(np.mean(list(costs.values())))
 
-# Enough for the default recipe's cost to fall by three quarters (docs/recipes.md): at commit 519886e (2026-12-21,
-# a 2-core AMD EPYC) evaluation 184 / 249 / 294 against the never-moving policy's 1 064 (README).
+# Enough for the default recipe's cost to fall by three quarters (docs/recipes.md): at commit 90979da (2026-12-24,
+# a 2-core AMD EPYC) evaluation 184 / 249 / 294 against the never-moving policy's 1 045 (README).
 DEFAULT_INTERACTIONS = 1500
 
 
