@@ -151,7 +151,6 @@ class AgentConfig:
                 raise ValueError(f"{name} must be one of {', '.join(accepted)}, got {getattr(self, name)!r}")
         enforce_field_types(self)
         checks = [
-            (self.latent in LATENTS, f"latent must be one of {', '.join(LATENTS)}, got {self.latent!r}"),
             (self.history >= 1, f"history (k) must be at least 1, got {self.history}"),
             (self.latent_dim >= 1, f"latent_dim must be at least 1, got {self.latent_dim}"),
             (self.stability_weight >= 0, f"stability_weight must be >= 0, got {self.stability_weight}"),
@@ -163,8 +162,6 @@ class AgentConfig:
             (0.0 < self.tau <= 1.0, f"tau must lie in (0, 1], got {self.tau}"),
             (self.lr > 0 and self.latent_lr > 0, "learning rates must be positive"),
             (self.alpha > 0, f"alpha must be positive, got {self.alpha}"),
-            (self.entropy_target in ENTROPY_TARGETS,
-             f"entropy_target must be one of {', '.join(ENTROPY_TARGETS)}, got {self.entropy_target!r}"),
             (self.partner_prediction_weight >= 0,
              f"partner_prediction_weight must be >= 0, got {self.partner_prediction_weight}"),
             (not (self.partner_prediction_weight > 0 and self.decoder_sees_partner),
@@ -190,8 +187,6 @@ class AgentConfig:
             (self.device == "cpu" or self.device.startswith("cuda"),
              f"device must be 'cpu' or 'cuda[:N]', got {self.device!r}"),
             (self.threads is None or self.threads >= 1, f"threads must be >= 1, got {self.threads}"),
-            (isinstance(self.precision, str) and self.precision in PRECISIONS,
-             f"precision must be one of {', '.join(PRECISIONS)}, got {self.precision!r}"),
         ]
         for ok, message in checks:
             if not ok:
