@@ -4,8 +4,8 @@
 
 trains the ``--seeds`` seeds of ALGORITHM under ``--recipe`` exactly as ``rili experiment learning-curves --budget
 BUDGET --env ENV --recipe RECIPE ... --runs RUNS`` trains them (one population, its evaluation marks), into the same
-RUNS folder, and prints each seed's mean cost over the training partners at every mark. The experiment run later with
-that RUNS folder keeps these runs and trains only the rest. It is how a method whose training a change cannot affect
+RUNS folder (``--precision P``: as the experiment's ``--set precision=P``), and prints each seed's mean cost over the
+training partners at every mark. The experiment run later with that RUNS folder keeps these runs and trains only the rest. It is how a method whose training a change cannot affect
 (the Oracle under a new latent), or one measured on new code, is rerun without its experiment's other methods.
 """
 
@@ -16,7 +16,7 @@ import json
 
 import numpy as np
 
-from rili.experiments.budgets import get_budget
+from rili.experiments.budgets import get_budget, with_precision
 from rili.experiments.learning_curves import CurveTask, marks, train_specs
 from rili.experiments.runs import seed_blocks
 
@@ -29,8 +29,14 @@ def main() -> None:
     parser.add_argument("--recipe", default="default", help="the recipe the experiment gives this method")
     parser.add_argument("--budget", default="quick")
     parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--precision", help="float32, bfloat16 or auto, as the experiment's --set precision=...")
     args = parser.parse_args()
     budget = get_budget(args.budget)
+    if args.precision:
+        try:
+            budget = with_precision(budget, args.precision)
+        except ValueError as error:
+            raise SystemExit(str(error)) from None
     # The experiment's own specs: with "paper" listed too, as `--recipe default paper` makes them
     specs = [spec for spec in train_specs(budget, args.seeds, [args.env], [args.recipe, "paper"])
              if spec.algorithm == args.algorithm and spec.config["recipe"] == args.recipe]

@@ -22,7 +22,7 @@ import dataclasses
 import os
 from typing import Any, Sequence
 
-from rili.experiments.budgets import get_budget
+from rili.experiments.budgets import get_budget, with_precision
 
 EXPERIMENTS = ("changing-partners", "new-partner", "user-study", "learning-curves")
 
@@ -59,11 +59,7 @@ def run_experiment(name: str, budget: str = "quick", seeds: int | None = None, j
         raise ValueError(f"{name} trains under one recipe; several are for learning-curves")
     b = get_budget(budget)
     if precision is not None:
-        from rili.agents.precision import check_precision
-
-        precision = check_precision(precision)
-        b = dataclasses.replace(b, agent={**b.agent, "precision": precision},
-                                curve_agent={**b.curve_agent, "precision": precision})
+        b = with_precision(b, precision)
     n_seeds = b.seeds if seeds is None else int(seeds)
     if n_seeds < 1:
         raise ValueError(f"--seeds must be at least 1, got {n_seeds}")

@@ -9,6 +9,7 @@ upper-bound planner's search, and the lengths of the adaptation runs. The number
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -199,6 +200,16 @@ BUDGETS: dict[str, Budget] = {
         curve_marks=10,
     ),
 }
+
+
+def with_precision(budget: Budget, precision: str) -> Budget:
+    """``budget`` with every training (the experiments' and the learning curves') under ``precision``
+    (``float32``, ``bfloat16`` or ``auto``; ValueError for another)."""
+    from rili.agents.precision import check_precision
+
+    precision = check_precision(precision)
+    return dataclasses.replace(budget, agent={**budget.agent, "precision": precision},
+                               curve_agent={**budget.curve_agent, "precision": precision})
 
 
 def get_budget(name: str) -> Budget:
