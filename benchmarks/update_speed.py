@@ -28,8 +28,8 @@ It prints one table:
   On a CPU without AVX512-BF16 or AMX, bfloat16 is converted in software and is slower: the table says so
   (``--only-precision``: this table alone);
 - **population** (``--population 1 2 4 8 16``): ms per member of one batched update of a
-  :class:`~rili.agents.Population` of S RILI agents at the same sizes, for each S and each of
-  ``--population-threads``, against the same floor per member and against one agent alone
+  :class:`~rili.agents.Population` of S RILI agents at the same sizes (under ``--population-precision``), for each
+  S and each of ``--population-threads``, against the same floor per member and against one float32 agent alone
   (interleaved in each repeat); the wall time of S members' training interactions against one
   agent's (``Population.learn`` against ``Agent.learn``, the same interactions, interleaved);
   and the memory of a population of 8 with buffers of 30 000 interactions each.
@@ -446,15 +446,16 @@ def make_population(size: int, env: str = "circle", **overrides) -> Population:
     return population
 
 
-def bench_population(sizes: list[int], thread_counts: list[int], repeats: int, per_repeat: int) -> dict:
+def bench_population(sizes: list[int], thread_counts: list[int], repeats: int, per_repeat: int,
+                     precision: str = "float32") -> dict:
     """Per-member time of one batched update for each population size and thread count, with the
     floor (one member's FLOPs over the dense matmul's throughput) and one agent alone measured in
-    the same repeat."""
+    the same repeat. The populations train under ``precision``; the agent alone in float32, the bar."""
     alone = make_agent("rili")
     flops = update_flops(alone)
-    populations = {size: make_population(size) for size in sizes}
+    populations = {size: make_population(size, precision=precision) for size in sizes}
     mm_flops = 2 * 500 * 256 * 256
-    out = {"gflop_per_member_update": flops / 1e9, "threads": {}}
+    out = {"gflop_per_member_update": flops / 1e9, "precision": precision, "threads": {}}
     before = torch.get_num_threads()
     for threads in thread_counts:
         torch.set_num_threads(threads)
@@ -541,8 +542,10 @@ def bench_memory(threads: int) -> dict:
 # ------------------------------------------------------------------ report
 def population_table(result: dict) -> str:
     pop = result["population"]
-    lines = ["", f"population update (RILI, Circle, paper sizes; {pop['updates']['gflop_per_member_update']:.3f} GFLOP "
-                 "per member)  ms per member  per member / floor  per member / alone"]
+    precision = pop["updates"].get("precision", "float32")
+    lines = ["", f"population update (RILI, Circle, paper sizes, {precision}; the agent alone float32; "
+                 f"{pop['updates']['gflop_per_member_update']:.3f} GFLOP per member)  ms per member  "
+                 "per member / floor  per member / alone"]
     for threads, r in pop["updates"]["threads"].items():
         lines.append(f"  {threads} thread(s): alone {r['alone_ms']:.2f} ms = {r['alone_over_floor']:.2f}x its floor "
                      f"of {r['floor_ms']:.2f} ms")
@@ -649,6 +652,8 @@ def main(argv=None) -> dict:
                         help="also time populations of these sizes (e.g. 1 2 4 8 16)")
     parser.add_argument("--population-threads", type=int, nargs="+", default=[1, 2], metavar="T",
                         help="thread counts of the population table (default 1 2)")
+    parser.add_argument("--population-precision", default="float32", choices=["float32", "bfloat16", "auto"],
+                        help="the populations' precision in the population table (the agent alone: float32)")
     parser.add_argument("--only-population", action="store_true", help="skip everything but the population table")
     parser.add_argument("--only-precision", action="store_true", help="skip everything but the precision table")
     parser.add_argument("--memory-child", help=argparse.SUPPRESS)
@@ -679,7 +684,8 @@ def main(argv=None) -> dict:
     if args.population:
         size, many, interactions, training_repeats = (2, 2, 2, 2) if args.quick else (4, 10, 30, 3)
         result["population"] = {
-            "updates": bench_population(args.population, args.population_threads, repeats, per_repeat),
+            "updates": bench_population(args.population, args.population_threads, repeats, per_repeat,
+                                        args.population_precision),
             # 4 members at the paper's sizes, and 10 (experiment 1's seed count) with the quick budget's networks;
             # --quick, a smoke run: 2 members of each, 2 interactions twice
             "training": [bench_population_training(size, interactions, training_repeats),

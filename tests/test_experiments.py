@@ -457,6 +457,35 @@ def test_one_methods_curve_runs_are_the_ones_the_experiment_keeps(tmp_path):
     assert set(frame["method"]) == {"oracle", "rili"}  # the experiment trained the rest itself
 
 
+def test_curves_under_two_precisions_are_compared_mark_by_mark(tmp_path):
+    """curve_runs.py --precision trains as the experiment's --set precision=... does (recorded in run.json), a bad
+    precision is one line, and compare_curves.py matches the two folders' runs seed by seed at every mark."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "benchmarks"
+    for precision in ("float32", "bfloat16"):
+        subprocess.run([sys.executable, str(root / "curve_runs.py"), "circle", "rili", "--runs",
+                        str(tmp_path / precision), "--budget", "smoke", "--seeds", "2", "--precision", precision],
+                       check=True, capture_output=True, text=True, timeout=600)
+        run = json.loads((tmp_path / precision / "learning-curves" / "circle-rili-default-s1" / "run.json").read_text())
+        assert run["config"]["precision"] == precision
+    bad = subprocess.run([sys.executable, str(root / "curve_runs.py"), "circle", "rili", "--runs", str(tmp_path / "x"),
+                          "--budget", "smoke", "--precision", "half"], capture_output=True, text=True, timeout=600)
+    assert bad.returncode != 0 and bad.stderr.strip().splitlines() == [
+        "precision must be one of float32, bfloat16, auto, got 'half'"]
+    done = subprocess.run([sys.executable, str(root / "compare_curves.py"), str(tmp_path / "float32"),
+                           str(tmp_path / "bfloat16")], check=True, capture_output=True, text=True, timeout=600)
+    rows = [json.loads(line) for line in done.stdout.strip().splitlines()]
+    assert [(r["env"], r["method"], r["interactions"], r["seeds"]) for r in rows] == [
+        ("circle", "rili", 6, [0, 1]), ("circle", "rili", 12, [0, 1])]
+    for row in rows:
+        low, high = min(row["reference"]), max(row["reference"])
+        assert row["within_range"] == (low <= row["candidate_median"] <= high)
+
+
 def test_learning_curves_refuse_a_curve_trained_under_another_configuration(tmp_path):
     """A run whose recipe has changed since (Circle's encoder, say) is an error, not its old curve reused."""
     import json
