@@ -5,9 +5,10 @@
 adapts the agent (a checkpoint, a run directory or ``pretrained:NAME``) to the ``new`` partner ``--runs`` times per
 method (run r seeded with r, as ``rili experiment new-partner`` does; RILI-Transfer with ``--budget``'s options and the
 ``--set`` ones on top, e.g. ``--set explore_interactions=10``) and prints one JSON line per method: the reward per
-interaction over the first and last fifth and the whole run (means over the runs, and the standard deviation of the
-runs' means), and where the runs' mean curve comes within 10 % of its last fifth, first and for good
-(``within_tolerance``, as the experiment's stats.md gives it). ``--save`` writes the rewards (runs x interactions) per
+interaction over the first 50 interactions, the first and last fifth and the whole run (means over the runs, and the
+standard deviation of the runs' means), where the runs' mean curve has covered 90 % of the way from its first 10
+interactions' mean to its last 100's (``converged_at``) and where it comes within 10 % of its last fifth
+(``within_tolerance``), first and for good, as the experiment's stats.md gives them. ``--save`` writes the rewards (runs x interactions) per
 method as .npy.
 
 ``--methods frozen`` adds a reference that is not a method of experiment 2: the trained agent as it is, playing the
@@ -28,7 +29,7 @@ from rili.agents.adapt import METHODS, adapt, partner_env_kwargs
 from rili.agents.transfer import TransferConfig
 from rili.commands.train import overrides
 from rili.experiments.budgets import get_budget
-from rili.experiments.new_partner import PARTNER, within_tolerance
+from rili.experiments.new_partner import EARLY, PARTNER, converged_at, within_tolerance
 
 
 REFERENCE = "frozen"  # the trained agent unadapted: not one of experiment 2's methods
@@ -77,13 +78,16 @@ def main() -> None:
         fifth = max(1, args.interactions // 5)
         means = rewards.mean(1)
         first, settled = within_tolerance(rewards.mean(0), fifth)
+        converged, kept = converged_at(rewards.mean(0))
         print(json.dumps({"agent": args.agent, "method": method, "runs": args.runs, "first_run": args.first_run,
                           "interactions": args.interactions,
                           "options": options if method == "transfer" else {},
+                          f"first_{EARLY}": round(float(rewards[:, :EARLY].mean()), 1),
                           "first_fifth": round(float(rewards[:, :fifth].mean()), 1),
                           "last_fifth": round(float(rewards[:, -fifth:].mean()), 1),
                           "all": round(float(means.mean()), 1), "sd_of_run_means": round(float(means.std(ddof=1)), 1)
                           if args.runs > 1 else None,
+                          "converged_90_percent_at": converged, "converged_90_percent_for_good": kept,
                           "within_10_percent_first": first, "within_10_percent_for_good": settled,
                           "seconds": round(time.perf_counter() - started)}), flush=True)
 

@@ -361,6 +361,24 @@ def test_within_tolerance_finds_where_the_running_mean_reaches_and_stays_near_th
     assert within_tolerance(np.r_[np.full(95, -1000.0), np.full(5, -100.0)], late=5) == (None, None)
 
 
+def test_converged_at_finds_where_the_running_mean_has_covered_90_percent_of_its_way():
+    from rili.experiments.new_partner import converged_at
+
+    # -1000 for 10 interactions, -900 for 30, then -100: the way is 900, so 90 % is -190; the 10-interaction mean is
+    # -180 with one -900 left in its window, at 49, and stays. (A window of one start value and nine end values
+    # covers exactly 90 %: the curves here avoid that tie.)
+    assert converged_at(np.r_[np.full(10, -1000.0), np.full(30, -900.0), np.full(460, -100.0)]) == (49, 49)
+    # An end near zero, where "within 10 % of the end" is a band of +-0.05: the share is measured all the same.
+    assert converged_at(np.r_[np.full(10, -50.0), np.full(10, -45.0), np.full(480, -0.5)]) == (29, 29)
+    # Better early, worse again (a dip after 110), recovering at 310: 85 % first at 19, for good from 317.
+    curve = np.r_[np.full(10, -1000.0), np.full(100, -100.0), np.full(200, -500.0), np.full(200, -100.0)]
+    assert converged_at(curve, share=0.85) == (19, 317)
+    # Worse again in the last 10 interactions (the end, the last 100's mean, is -180): reached at 19, not for good.
+    # A curve that ends where it starts has no way to cover.
+    assert converged_at(np.r_[np.full(10, -1000.0), np.full(480, -100.0), np.full(10, -900.0)]) == (19, None)
+    assert converged_at(np.full(200, -7.0)) == (None, None)
+
+
 @pytest.mark.slow
 @SHARES_SMOKE_DIR
 def test_user_study_end_to_end(smoke_dir):

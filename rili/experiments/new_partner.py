@@ -37,6 +37,11 @@ PARTNER = "new"
 DONE_FILE = "done.json"
 SETTLE_WINDOW = 10  # how soon a method settles: its running mean over this many interactions ...
 SETTLE_TOLERANCE = 0.1  # ... within this fraction of its end (issue 13: within 10 % in under 50 interactions)
+# Convergence as the share of the way covered from the start (the first CONVERGE_START interactions' mean) to the end
+# (the last CONVERGE_END's), by the SETTLE_WINDOW running mean: unlike "within 10 % of the end", it does not
+# become meaningless where the end is near zero (Robot), and it does not reward a method that never moved.
+CONVERGE_SHARE, CONVERGE_START, CONVERGE_END = 0.9, 10, 100
+EARLY = 50  # the "first 50 interactions" that a method must also lead over
 
 
 @dataclass(frozen=True)
@@ -124,6 +129,29 @@ def within_tolerance(curve: np.ndarray, late: int, window: int = SETTLE_WINDOW,
     return first, int(outside[-1]) + 2 if len(outside) else 1
 
 
+def converged_at(curve: np.ndarray, share: float = CONVERGE_SHARE, start: int = CONVERGE_START,
+                 end: int = CONVERGE_END, window: int = SETTLE_WINDOW) -> tuple[int | None, int | None]:
+    """When ``curve``'s ``window``-interaction running mean has covered ``share`` of the way from the mean of its first
+    ``start`` interactions to the mean of its last ``end`` (both cut to a fifth of the curve where it is shorter than
+    five times them): the first interaction (1-based) where it has, and the first from which on it stays so. Either is
+    None where there is none; both are None where the curve ends where it started (no way to cover).
+    """
+    curve = np.asarray(curve, dtype=float)
+    n = len(curve)
+    start, end = min(start, max(1, n // 5)), min(end, max(1, n // 5))
+    first_mean, last_mean = curve[:start].mean(), curve[-end:].mean()
+    if last_mean == first_mean:
+        return None, None
+    covered = (running_mean(curve, window) - first_mean) / (last_mean - first_mean)
+    inside = covered >= share
+    inside[: min(window, n) - 1] = False
+    first = int(np.argmax(inside)) + 1 if inside.any() else None
+    if not inside[-1]:
+        return first, None
+    outside = np.flatnonzero(~inside)
+    return first, int(outside[-1]) + 2 if len(outside) else 1
+
+
 def _windows(n: int) -> tuple[int, int]:
     """Lengths of the early and late windows summarised: a fifth of the run each (at least 1)."""
     w = max(1, n // 5)
@@ -131,8 +159,9 @@ def _windows(n: int) -> tuple[int, int]:
 
 
 def analyse(frame: pd.DataFrame) -> str:
-    """Markdown: per env and method the mean reward early and late (mean ± std over runs), when the mean
-    curve over runs comes within 10 % of its end (:func:`within_tolerance`), and a one-way ANOVA across
+    """Markdown: per env and method the mean reward over the first 50 interactions, early and late (mean ± std over
+    runs), when the mean curve over runs has covered 90 % of its way (:func:`converged_at`) and when it comes within
+    10 % of its end (:func:`within_tolerance`), and a one-way ANOVA across
     methods on each run's late mean (runs are independent), with Welch t-tests of RILI-Transfer against
     each other method (Holm)."""
     from scipy import stats as sps
@@ -141,11 +170,14 @@ def analyse(frame: pd.DataFrame) -> str:
     n = int(frame["interaction"].max())
     early, late = _windows(n)
     out.append(f"## Reward per interaction, first {early} and last {late} interactions (mean ± std over runs)\n")
-    out.append(f"The last two columns: the first interaction where the {SETTLE_WINDOW}-interaction running mean of the "
-               f"runs' mean curve is within {SETTLE_TOLERANCE:.0%} of its last {late} interactions' mean, and the "
-               f"first from which on it stays so.\n")
-    out.append(f"| env | method | runs | first | last | all | within {SETTLE_TOLERANCE:.0%} at | stays from |")
-    out.append("|---|---|---:|---:|---:|---:|---:|---:|")
+    out.append(f"Of the runs' mean curve, by its {SETTLE_WINDOW}-interaction running mean: \"{CONVERGE_SHARE:.0%} at\" is "
+               f"the first interaction where it has covered {CONVERGE_SHARE:.0%} of the way from its first "
+               f"{CONVERGE_START} interactions' mean to its last {CONVERGE_END}'s, \"stays\" the first from which on it "
+               f"stays so; \"within {SETTLE_TOLERANCE:.0%} at\" the first where it is within {SETTLE_TOLERANCE:.0%} of "
+               f"its last {late} interactions' mean, and the first from which on it stays so.\n")
+    out.append(f"| env | method | runs | first {EARLY} | first | last | all | {CONVERGE_SHARE:.0%} at | stays | "
+               f"within {SETTLE_TOLERANCE:.0%} at | stays from |")
+    out.append("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     anovas, tests = {}, []
     for env in [e for e in ENVS if e in set(frame["env"])]:
         sub = frame[frame["env"] == env]
@@ -156,8 +188,9 @@ def analyse(frame: pd.DataFrame) -> str:
             late_means[method] = last
             fmt = lambda v: f"{v.mean():.1f} ± {v.std(ddof=1) if len(v) > 1 else 0.0:.1f}"  # noqa: E731
             reached, stays = (("never" if i is None else i) for i in within_tolerance(runs.mean(0), late))
-            out.append(f"| {env} | {LABELS[method]} | {len(runs)} | {fmt(first)} | {fmt(last)} | {fmt(whole)} "
-                       f"| {reached} | {stays} |")
+            converged, kept = (("never" if i is None else i) for i in converged_at(runs.mean(0)))
+            out.append(f"| {env} | {LABELS[method]} | {len(runs)} | {fmt(runs[:, :EARLY].mean(1))} | {fmt(first)} "
+                       f"| {fmt(last)} | {fmt(whole)} | {converged} | {kept} | {reached} | {stays} |")
         if len(late_means) >= 2 and min(len(v) for v in late_means.values()) >= 2:
             per_run = pd.DataFrame([{"method": m, "reward": v} for m, vals in late_means.items() for v in vals])
             anovas[f"{env}: last {late}, subjects = runs"] = stats.oneway_anova(per_run, "reward", "method")
