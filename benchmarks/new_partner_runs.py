@@ -56,13 +56,16 @@ def main() -> None:
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                         help="RILI-Transfer options on top of the budget's (fields of TransferConfig)")
     parser.add_argument("--save", help="write each method's rewards here ({method} in the path)")
+    parser.add_argument("--precision", choices=["float32", "bfloat16", "auto"],
+                        help="the adaptations' updates (as rili adapt --set precision=...; default: the agent's)")
     args = parser.parse_args()
     try:  # an unknown option or an impossible value fails here, before any run
         options = {**get_budget(args.budget).transfer, **overrides(args.set)}
         TransferConfig.make(**options)
     except ValueError as error:
         parser.error(str(error))
-    agent = Agent.load(args.agent)  # adapt() leaves it unmodified: every run starts from the same agent
+    # adapt() leaves it unmodified: every run starts from the same agent
+    agent = Agent.load(args.agent, precision=args.precision)
     for method in args.methods:
         started, curves = time.perf_counter(), []
         for run in range(args.first_run, args.first_run + args.runs):
@@ -79,7 +82,8 @@ def main() -> None:
         means = rewards.mean(1)
         first, settled = within_tolerance(rewards.mean(0), fifth)
         converged, kept = converged_at(rewards.mean(0))
-        print(json.dumps({"agent": args.agent, "method": method, "runs": args.runs, "first_run": args.first_run,
+        print(json.dumps({"agent": args.agent, "method": method, "precision": agent.precision, "runs": args.runs,
+                          "first_run": args.first_run,
                           "interactions": args.interactions,
                           "options": options if method == "transfer" else {},
                           f"first_{EARLY}": round(float(rewards[:, :EARLY].mean()), 1),

@@ -67,7 +67,9 @@ class StepEmbedding(nn.Module):
         states, actions, rewards = x.split([h * self.obs_dim, h * self.act_dim, h], dim=-1)
         steps = torch.cat([states.reshape(*lead, h, self.obs_dim), actions.reshape(*lead, h, self.act_dim),
                            rewards.unsqueeze(-1), self.time.expand(*lead, h, 1)], dim=-1)
-        return torch.relu(self.out(torch.relu(narrow_input_mlp(self.step, steps)).mean(-2)))
+        # The mean over the steps as sum / H: equal to the bit in float32, and in bfloat16 it skips the float32
+        # copy of the whole (..., H, hidden) tensor that torch's CPU mean of a bfloat16 tensor makes first.
+        return torch.relu(self.out(torch.relu(narrow_input_mlp(self.step, steps)).sum(-2) / h))
 
 
 class Encoder(nn.Module):
@@ -367,6 +369,9 @@ class TwinCritic(nn.Module):
         if self.layer_norm:
             h = nn.functional.layer_norm(h.float(), h.shape[-1:])
         h = h.relu_()
-        # One output: a multiply-and-sum, not a matmul (its K = 1 backward matmuls run at ~1 GFLOP/s: 0.56 against
-        # 1.33 ms forward and backward on 2 x 500 x 256, AMD EPYC, one thread)
+        if h.dtype == torch.bfloat16:  # under autocast: a bfloat16 matmul like every other layer's (a multiply of
+            # bfloat16 by float32 weights converts elementwise: 3.8 against 2.6 ms forward and backward, both critics)
+            return torch.baddbmm(b2, h, w2).squeeze(-1)
+        # One output: a multiply-and-sum, not a matmul (its K = 1 backward matmuls run at ~1 GFLOP/s in float32: 0.56
+        # against 1.33 ms forward and backward on 2 x 500 x 256, AMD EPYC, one thread)
         return (h * w2.transpose(1, 2)).sum(-1) + b2.squeeze(-1)

@@ -12,7 +12,9 @@ must resolve alike for every run and resume on one machine. ``auto`` is opt-in: 
 
 What bfloat16 changes (:meth:`rili.agents.Agent.mixed_precision`): the matmuls of the update's forward passes
 (the actor's, the critics' and their targets', the encoder's and the decoder's linear layers, batched or vmapped)
-and so the matmuls of their backward passes, which autocast runs in bfloat16 with float32 accumulation. What stays
+and so the matmuls of their backward passes, which autocast runs in bfloat16 with float32 accumulation; the twin
+critics' one-unit output layer, a multiply-and-sum in float32, is a bfloat16 matmul like the other layers there (a
+multiply of bfloat16 activations by float32 weights converts element by element, slower than either). What stays
 float32, and why:
 
 - the master weights, the gradients they receive and Adam's moments (the optimisers step float32 tensors):
