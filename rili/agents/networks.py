@@ -369,9 +369,9 @@ class TwinCritic(nn.Module):
         if self.layer_norm:
             h = nn.functional.layer_norm(h.float(), h.shape[-1:])
         h = h.relu_()
-        if h.dtype == torch.bfloat16:  # under autocast: a bfloat16 matmul like every other layer's (a multiply of
-            # bfloat16 by float32 weights converts elementwise: 3.8 against 2.6 ms forward and backward, both critics)
-            return torch.baddbmm(b2, h, w2).squeeze(-1)
-        # One output: a multiply-and-sum, not a matmul (its K = 1 backward matmuls run at ~1 GFLOP/s in float32: 0.56
-        # against 1.33 ms forward and backward on 2 x 500 x 256, AMD EPYC, one thread)
+        # One output: a multiply-and-sum, not a matmul (its K = 1 backward matmuls run at ~1 GFLOP/s: 0.56 against
+        # 1.33 ms forward and backward on 2 x 500 x 256, AMD EPYC, one thread). Under bfloat16 autocast it multiplies
+        # the bfloat16 activations by the float32 weights and sums in float32, so Q leaves in float32: a bfloat16
+        # matmul here is faster (2.6 against 3.8 ms, both critics forward and backward) but rounds Q to 8 significant
+        # bits: steps of 0.03 at |Q| = 4-8 (the shipped Circle critic's Q: -3 to -12), an eighth of a step's reward.
         return (h * w2.transpose(1, 2)).sum(-1) + b2.squeeze(-1)

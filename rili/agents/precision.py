@@ -12,9 +12,7 @@ must resolve alike for every run and resume on one machine. ``auto`` is opt-in: 
 
 What bfloat16 changes (:meth:`rili.agents.Agent.mixed_precision`): the matmuls of the update's forward passes
 (the actor's, the critics' and their targets', the encoder's and the decoder's linear layers, batched or vmapped)
-and so the matmuls of their backward passes, which autocast runs in bfloat16 with float32 accumulation; the twin
-critics' one-unit output layer, a multiply-and-sum in float32, is a bfloat16 matmul like the other layers there (a
-multiply of bfloat16 activations by float32 weights converts element by element, slower than either). What stays
+and so the matmuls of their backward passes, which autocast runs in bfloat16 with float32 accumulation. What stays
 float32, and why:
 
 - the master weights, the gradients they receive and Adam's moments (the optimisers step float32 tensors):
@@ -23,6 +21,9 @@ float32, and why:
 - the target critics' Polyak averages (tau = 0.005), for the same reason;
 - the temperature log alpha and its loss, the policy's log-probability with its tanh correction (the actor's
   outputs are cast to float32 before it: the entropy term is a sum of logs whose errors would not cancel);
+- the twin critics' one-unit output layer, a multiply-and-sum of the bfloat16 activations by float32 weights,
+  so Q leaves the critic in float32 (a bfloat16 output would round it in steps of 0.03 at |Q| = 4-8, where the
+  shipped Circle critic's Q lies, an eighth of a step's scaled reward of about 0.24);
 - every loss and its reduction (the networks' outputs are cast to float32 before the mean squared errors, the
   Bellman targets and the twin minimum): a mean of B x H terms must not accumulate in 8 bits;
 - the GRU's gates and state, carried across k steps, and the critics' LayerNorm statistics;
