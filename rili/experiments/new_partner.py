@@ -121,12 +121,7 @@ def within_tolerance(curve: np.ndarray, late: int, window: int = SETTLE_WINDOW,
     curve = np.asarray(curve, dtype=float)
     final = curve[-late:].mean()
     inside = np.abs(running_mean(curve, window) - final) <= tolerance * abs(final)
-    inside[: min(window, len(curve)) - 1] = False
-    first = int(np.argmax(inside)) + 1 if inside.any() else None
-    if not inside[-1]:
-        return first, None
-    outside = np.flatnonzero(~inside)
-    return first, int(outside[-1]) + 2 if len(outside) else 1
+    return first_and_for_good(inside, window)
 
 
 def converged_at(curve: np.ndarray, share: float = CONVERGE_SHARE, start: int = CONVERGE_START,
@@ -143,8 +138,15 @@ def converged_at(curve: np.ndarray, share: float = CONVERGE_SHARE, start: int = 
     if last_mean == first_mean:
         return None, None
     covered = (running_mean(curve, window) - first_mean) / (last_mean - first_mean)
-    inside = covered >= share
-    inside[: min(window, n) - 1] = False
+    return first_and_for_good(covered >= share, window)
+
+
+def first_and_for_good(inside: np.ndarray, window: int) -> tuple[int | None, int | None]:
+    """The first interaction (1-based) of a running mean over ``window`` where ``inside`` holds, and the first from
+    which on it holds to the end (None where there is none); interactions before the first full window count as
+    outside."""
+    inside = inside.copy()
+    inside[: min(window, len(inside)) - 1] = False
     first = int(np.argmax(inside)) + 1 if inside.any() else None
     if not inside[-1]:
         return first, None
