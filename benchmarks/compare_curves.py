@@ -1,4 +1,4 @@
-"""Two sets of learning curves side by side: whether a change (a precision, a recipe option) learns as the reference does.
+"""Two sets of learning curves side by side: whether a change (a precision, an option) learns as the reference does.
 
     python benchmarks/compare_curves.py REFERENCE_RUNS CANDIDATE_RUNS [--env circle tower] [--md]
 

@@ -4,9 +4,11 @@
 
 trains the ``--seeds`` seeds of ALGORITHM under ``--recipe`` exactly as ``rili experiment learning-curves --budget
 BUDGET --env ENV --recipe RECIPE ... --runs RUNS`` trains them (one population, its evaluation marks), into the same
-RUNS folder (``--precision P``: as the experiment's ``--set precision=P``), and prints each seed's mean cost over the
-training partners at every mark. The experiment run later with that RUNS folder keeps these runs and trains only the rest. It is how a method whose training a change cannot affect
-(the Oracle under a new latent), or one measured on new code, is rerun without its experiment's other methods.
+RUNS folder (``--precision P``: as the experiment's ``--set precision=P``; ``--first-seed F``: only the seeds from F
+on, as a population of their own), and prints each seed's mean cost over the training partners at every mark. The
+experiment run later with that RUNS folder keeps these runs and trains only the rest. It is how a method whose
+training a change cannot affect (the Oracle under a new latent), or one measured on new code, is rerun without its
+experiment's other methods.
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ def main() -> None:
     parser.add_argument("--recipe", default="default", help="the recipe the experiment gives this method")
     parser.add_argument("--budget", default="quick")
     parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--first-seed", type=int, default=0,
+                        help="train only the seeds from this one on (more seeds later, in a population of their own)")
     parser.add_argument("--precision", help="float32, bfloat16 or auto, as the experiment's --set precision=...")
     args = parser.parse_args()
     budget = get_budget(args.budget)
@@ -39,7 +43,8 @@ def main() -> None:
             raise SystemExit(str(error)) from None
     # The experiment's own specs: with "paper" listed too, as `--recipe default paper` makes them
     specs = [spec for spec in train_specs(budget, args.seeds, [args.env], [args.recipe, "paper"])
-             if spec.algorithm == args.algorithm and spec.config["recipe"] == args.recipe]
+             if spec.algorithm == args.algorithm and spec.config["recipe"] == args.recipe
+             and spec.seed >= args.first_seed]
     if not specs:
         raise SystemExit(f"the experiment trains no {args.algorithm} under recipe {args.recipe!r}")
     for block in seed_blocks(specs):

@@ -8,8 +8,8 @@ method (run r seeded with r, as ``rili experiment new-partner`` does; RILI-Trans
 interaction over the first 50 interactions, the first and last fifth and the whole run (means over the runs, and the
 standard deviation of the runs' means), where the runs' mean curve has covered 90 % of the way from its first 10
 interactions' mean to its last 100's (``converged_at``) and where it comes within 10 % of its last fifth
-(``within_tolerance``), first and for good, as the experiment's stats.md gives them. ``--save`` writes the rewards (runs x interactions) per
-method as .npy.
+(``within_tolerance``), first and for good, as the experiment's stats.md gives them. ``--save`` writes the rewards
+(runs x interactions) per method as .npy.
 
 ``--methods frozen`` adds a reference that is not a method of experiment 2: the trained agent as it is, playing the
 new partner with its mean action and learning nothing (its own encoder, policy and, where it has them, reward feedback
