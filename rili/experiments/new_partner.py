@@ -176,7 +176,8 @@ def analyse(frame: pd.DataFrame) -> str:
                f"\"{CONVERGE_SHARE:.0%} at\" is the first interaction where it has covered {CONVERGE_SHARE:.0%} of the "
                f"way from its first {CONVERGE_START} interactions' mean to its last {CONVERGE_END}'s, \"stays\" the "
                f"first from which on it stays so; \"within {SETTLE_TOLERANCE:.0%} at\" the first where it is within "
-               f"{SETTLE_TOLERANCE:.0%} of its last {late} interactions' mean, and the first from which on it stays so.\n")
+               f"{SETTLE_TOLERANCE:.0%} of its last {late} interactions' mean, and the first from which on it "
+               "stays so.\n")
     out.append(f"| env | method | runs | first {EARLY} | first | last | all | {CONVERGE_SHARE:.0%} at | stays | "
                f"within {SETTLE_TOLERANCE:.0%} at | stays from |")
     out.append("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
