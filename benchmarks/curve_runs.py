@@ -14,6 +14,7 @@ experiment's other methods.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 
 import numpy as np
@@ -35,7 +36,8 @@ def main() -> None:
                         help="train only the seeds from this one on (more seeds later, in a population of their own)")
     parser.add_argument("--precision", help="float32, bfloat16 or auto, as the experiment's --set precision=...")
     args = parser.parse_args()
-    budget = get_budget(args.budget)
+    # --seeds holds on every environment, as the experiment's --seeds does (the budget's env_seeds set aside)
+    budget = dataclasses.replace(get_budget(args.budget), env_seeds={})
     if args.precision:
         try:
             budget = with_precision(budget, args.precision)

@@ -477,7 +477,8 @@ def test_one_methods_curve_runs_are_the_ones_the_experiment_keeps(tmp_path):
 
 def test_curves_under_two_precisions_are_compared_mark_by_mark(tmp_path):
     """curve_runs.py --precision trains as the experiment's --set precision=... does (recorded in run.json), a bad
-    precision is one line, and compare_curves.py matches the two folders' runs seed by seed at every mark."""
+    precision is one line, --first-seed trains the later seeds alone (Tower too, whose budget entry is 3 seeds), and
+    compare_curves.py matches the two folders' runs seed by seed at every mark."""
     import json
     import subprocess
     import sys
@@ -494,6 +495,10 @@ def test_curves_under_two_precisions_are_compared_mark_by_mark(tmp_path):
                           "--budget", "smoke", "--precision", "half"], capture_output=True, text=True, timeout=600)
     assert bad.returncode != 0 and bad.stderr.strip().splitlines() == [
         "precision must be one of float32, bfloat16, auto, got 'half'"]
+    more = subprocess.run([sys.executable, str(root / "curve_runs.py"), "tower", "rili", "--runs", str(tmp_path / "more"),
+                           "--budget", "smoke", "--seeds", "3", "--first-seed", "2"],
+                          check=True, capture_output=True, text=True, timeout=600)
+    assert [json.loads(line)["run"] for line in more.stdout.strip().splitlines()] == ["tower-rili-default-s2"]
     done = subprocess.run([sys.executable, str(root / "compare_curves.py"), str(tmp_path / "float32"),
                            str(tmp_path / "bfloat16")], check=True, capture_output=True, text=True, timeout=600)
     rows = [json.loads(line) for line in done.stdout.strip().splitlines()]
