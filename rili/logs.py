@@ -71,3 +71,19 @@ class RunLog:
         self._file.close()
         if self._tb is not None:
             self._tb.close()
+
+
+def elapsed_seconds(directory: str | os.PathLike) -> dict[int, float]:
+    """Training wall time up to each interaction of the run in ``directory``, summed from ``progress.csv``'s
+    per-interaction seconds (a resumed run's log keeps exactly the rows of the interactions kept, so every session
+    counts once); empty for a run without a log or one killed before its first row was written."""
+    path = Path(directory) / "progress.csv"
+    if not path.exists():
+        return {}
+    elapsed, total = {}, 0.0
+    with open(path, newline="") as f:
+        for row in csv.DictReader(f):
+            if row.get("interaction", "").isdigit() and row.get("seconds") not in (None, ""):
+                total += float(row["seconds"])
+                elapsed[int(row["interaction"])] = total
+    return elapsed

@@ -26,7 +26,6 @@ does and rewrites the table of ``rili/models/README.md`` from what it measured.
 from __future__ import annotations
 
 import argparse
-import csv
 import datetime
 import hashlib
 import json
@@ -42,6 +41,7 @@ import torch
 from rili.agents.agent import Agent, read_checkpoint
 from rili.model_paths import MODELS, MODELS_DIR, PREFIX, available, models_folder, resolve
 from rili.io import atomic_torch_save, atomic_write_json, atomic_write_text
+from rili.logs import elapsed_seconds
 
 # The SAC optimisers' moment estimates are dropped from a shipped model (an agent that trains on
 # starts them afresh); the encoder/decoder optimiser, which RILI-Transfer continues, keeps its own.
@@ -152,13 +152,8 @@ def sha256(path: str | os.PathLike) -> str:
 
 def training_seconds(run_dir: str | os.PathLike) -> float | None:
     """The training's own time, summed over ``progress.csv`` (every session of a resumed run alike)."""
-    path = Path(run_dir) / "progress.csv"
-    if not path.exists():
-        return None
-    with open(path, newline="") as f:
-        values = [row.get("seconds") for row in csv.DictReader(f)]
-    seconds = [float(v) for v in values if v not in (None, "")]
-    return round(sum(seconds), 1) if seconds else None
+    elapsed = elapsed_seconds(run_dir)
+    return round(elapsed[max(elapsed)], 1) if elapsed else None
 
 
 def ship(run_dir: str | os.PathLike, name: str, keep: int = 1000, evaluate: int = EVAL_INTERACTIONS,

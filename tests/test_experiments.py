@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import pickle
+import re
 
 import numpy as np
 import pandas as pd
@@ -287,11 +289,15 @@ def test_changing_partners_end_to_end(smoke_dir):
     assert "average: RM, subjects = slots" in text and "upper bound" in text
     assert "partial eta^2" in (out / "stats.md").read_text()
 
-    # A rerun trains nothing again: the checkpoints stay as they were.
+    # A rerun trains nothing again: the checkpoints stay as they were, and the CPU time stated is the trainings' own.
+    cpu = re.compile(r"CPU time of the results.*: training [0-9.]+ h \(([0-9]+) s\)")
+    first = cpu.search((out / "stats.md").read_text())
     checkpoint = smoke_dir / "runs" / "circle-rili-default-s0" / "checkpoint.pt"
     before = checkpoint.stat().st_mtime_ns
     run_experiment("changing-partners", budget="smoke", out=out)
     assert checkpoint.stat().st_mtime_ns == before
+    again = cpu.search((out / "stats.md").read_text())
+    assert first and again and again.group(1) == first.group(1) and int(first.group(1)) > 0
 
 
 @pytest.mark.slow
@@ -359,6 +365,27 @@ def test_within_tolerance_finds_where_the_running_mean_reaches_and_stays_near_th
     assert within_tolerance(dip, late=20) == (10, 59)
     # Far from its end until the end (a jump in the last interactions): never.
     assert within_tolerance(np.r_[np.full(95, -1000.0), np.full(5, -100.0)], late=5) == (None, None)
+
+
+def test_training_cpu_time_counts_a_population_once_and_every_session_of_a_resumed_run(tmp_path):
+    from rili.experiments.runs import training_cpu_seconds
+
+    def log(name, seconds):
+        run = tmp_path / name
+        run.mkdir()
+        rows = "".join(f"{i + 1},p,1.0,{s},,,,,\n" for i, s in enumerate(seconds))
+        (run / "progress.csv").write_text("interaction,partner,cost,seconds,decoder_loss,critic_loss,actor_loss,"
+                                          "alpha,latent_r2\n" + rows)
+        return run
+
+    alone = log("circle-rili-default-s0", [1.0, 2.0, 3.0])  # 6 s, one session or several: the log holds them all
+    members = [log(f"circle-sac-default-s{k}", [4.0, 4.0]) for k in range(2)]  # each logs the population's 8 s
+    manifest = tmp_path / "populations" / "circle-sac-default-s0-1" / "population.json"
+    manifest.parent.mkdir(parents=True)
+    manifest.write_text(json.dumps({"members": [f"../../{m.name}" for m in members]}))
+    (tmp_path / "killed-before-its-first-row").mkdir()
+    assert training_cpu_seconds([alone, *members, tmp_path / "killed-before-its-first-row"]) == pytest.approx(14.0)
+    assert training_cpu_seconds([alone]) == pytest.approx(6.0)
 
 
 def test_converged_at_finds_where_the_running_mean_has_covered_90_percent_of_its_way():

@@ -38,7 +38,7 @@ import pandas as pd
 from rili.experiments import stats
 from rili.experiments.budgets import Budget, PlannerSettings
 from rili.experiments.common import Context, footer, pyplot, save_figure, write_csv
-from rili.experiments.runs import TrainSpec, run_trainings
+from rili.experiments.runs import TrainSpec, run_trainings, training_cpu_seconds
 from rili.io import atomic_write_text, reuse_or_compute
 
 NAME = "changing-partners"
@@ -106,7 +106,8 @@ def run(budget: Budget, seeds: int, ctx: Context, command: str = "") -> dict[str
     text = (f"# Experiment 1: changing partners (budget `{budget.name}`, {budget.seeds_text(ENVS, seeds)})\n\n"
             f"Training interactions: {budget.train_interactions}; agent overrides: `{budget.agent}`; "
             f"evaluation interactions per dynamics: {budget.eval_interactions}.\n\n{report}"
-            + footer(ctx, command or f"rili experiment {NAME} --budget {budget.name} --seeds {seeds}"))
+            + footer(ctx, command or f"rili experiment {NAME} --budget {budget.name} --seeds {seeds}",
+                     {"training": training_cpu_seconds([r["run_dir"] for r in trained])}))
     atomic_write_text(ctx.out / "stats.md", text)
     return {"csv": ctx.out / f"{NAME}.csv", "stats": ctx.out / "stats.md", "task_seconds": wall}
 

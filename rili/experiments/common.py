@@ -87,8 +87,12 @@ def machine() -> str:
     return f"{platform.node() or 'unknown host'}, {os.cpu_count()} CPUs, {platform.platform(terse=True)}"
 
 
-def footer(ctx: Context, command: str) -> str:
-    """The end of a stats.md: how to regenerate it and how long it took."""
-    return (f"\n## Provenance\n\n- command: `{command}`\n- wall time of this invocation: {ctx.elapsed():.0f} s "
-            f"(work already on disk is skipped, so a rerun is faster)\n- machine: {machine()}\n")
-
+def footer(ctx: Context, command: str, cpu_seconds: dict[str, float] | None = None) -> str:
+    """The end of a stats.md: how to regenerate it, how long this invocation took and, where given, the CPU time of
+    the work on disk (``{"training": s, ...}``: one thread per task, however many invocations it took)."""
+    text = (f"\n## Provenance\n\n- command: `{command}`\n- wall time of this invocation: {ctx.elapsed():.0f} s "
+            f"(work already on disk is skipped, so a rerun is faster)\n")
+    if cpu_seconds:
+        parts = ", ".join(f"{what} {seconds / 3600:.2f} h ({seconds:.0f} s)" for what, seconds in cpu_seconds.items())
+        text += f"- CPU time of the results, one thread per task, every invocation that made them: {parts}\n"
+    return text + f"- machine: {machine()}\n"

@@ -37,8 +37,9 @@ from rili.agents.config import RECIPES
 from rili.agents.diagnostics import evaluation_r2
 from rili.experiments.budgets import Budget
 from rili.experiments.common import Context, footer, pyplot, save_figure, write_csv
-from rili.experiments.runs import TrainSpec, run_tasks, seed_blocks
+from rili.experiments.runs import TrainSpec, run_tasks, seed_blocks, training_cpu_seconds
 from rili.io import atomic_write_json, atomic_write_text, read_if_matching
+from rili.logs import elapsed_seconds
 from rili.runs import RUN_FILE, check_run_dir, train, train_population
 
 NAME = "learning-curves"
@@ -141,17 +142,6 @@ class CurveTask:
                 for spec, mark in zip(self.specs, stored)]
 
 
-def training_seconds(run_dir: Path) -> dict[int, float]:
-    """Training wall time up to each interaction, from the per-interaction seconds in
-    ``progress.csv`` (a resumed run's log keeps exactly the rows of the interactions kept); none for a run killed
-    before its log's first row was written (an empty file, as versions before the header's flush left it)."""
-    log = run_dir / "progress.csv"
-    if not log.exists() or log.stat().st_size == 0:
-        return {}
-    frame = pd.read_csv(log, usecols=["interaction", "seconds"])
-    return dict(zip(frame["interaction"].astype(int), frame["seconds"].cumsum().astype(float)))
-
-
 def training_partners(env: str) -> list[str]:
     """The environment's default training pool: the partners each curve is evaluated against."""
     import rili.envs
@@ -183,11 +173,12 @@ def report(budget: Budget, seeds: int, ctx: Context, command: str = "", envs: Se
     so far (so an experiment stopped part way can be reported as far as it got)."""
     from rili.experiments.changing_partners import UpperBoundTask
 
-    rows = []
+    rows, run_dirs = [], []
     for spec in train_specs(budget, seeds, envs, recipes):
         run_dir = Path(ctx.runs) / NAME / spec.name
+        run_dirs.append(run_dir)
         stored = stored_curve(spec, run_dir)
-        seconds = training_seconds(run_dir)
+        seconds = elapsed_seconds(run_dir)
         for point, mark in (stored or {"marks": {}})["marks"].items():
             for partner, cost in mark["costs"].items():
                 rows.append({"env": spec.env, "method": spec.algorithm, "recipe": spec.config["recipe"],
@@ -208,7 +199,8 @@ def report(budget: Budget, seeds: int, ctx: Context, command: str = "", envs: Se
             f"Training interactions: { {e: curve_interactions(budget, e) for e in envs} }; agent overrides: "
             f"`{budget.curve_agent}`; evaluation: mean action, no switching, {budget.curve_eval_interactions} "
             f"interactions per partner.\n\n{summary(frame, planner)}"
-            + footer(ctx, command or f"rili experiment {NAME} --budget {budget.name} --seeds {seeds}"))
+            + footer(ctx, command or f"rili experiment {NAME} --budget {budget.name} --seeds {seeds}",
+                     {"training": training_cpu_seconds(run_dirs)}))
     atomic_write_text(ctx.out / "stats.md", text)
     return {"csv": ctx.out / f"{NAME}.csv", "stats": ctx.out / "stats.md", "planner": planner}
 

@@ -26,7 +26,7 @@ from rili.experiments import stats
 from rili.experiments.budgets import Budget
 from rili.experiments.changing_partners import ENVS, train_specs
 from rili.experiments.common import Context, footer, pyplot, save_figure, write_csv
-from rili.experiments.runs import run_tasks, run_trainings
+from rili.experiments.runs import run_tasks, run_trainings, training_cpu_seconds
 from rili.io import atomic_write_text, reuse_or_compute
 from rili.plots import running_mean
 
@@ -46,7 +46,8 @@ EARLY = 50  # the "first 50 interactions" that a method must also lead over
 
 @dataclass(frozen=True)
 class AdaptTask:
-    """Adapt the agent in ``run_dir`` to the new partner by ``method``; its rewards, kept in ``out_dir``.
+    """Adapt the agent in ``run_dir`` to the new partner by ``method``; its ``rewards`` and ``seconds``, kept in
+    ``out_dir``.
 
     ``env`` and ``run`` (the run's number) only label the results.
     """
@@ -66,7 +67,7 @@ class AdaptTask:
     def describe(self) -> str:
         return f"adapt {Path(self.out_dir).name}"
 
-    def __call__(self) -> list[float]:
+    def __call__(self) -> dict[str, Any]:
         from rili.agents import Agent
         from rili.agents.adapt import adapt
 
@@ -80,7 +81,7 @@ class AdaptTask:
                            out=self.out_dir, progress=False, **options)
             return {"rewards": [float(r) for r in result.rewards], "seconds": result.seconds}
 
-        return reuse_or_compute(Path(self.out_dir) / DONE_FILE, match, compute)["rewards"]
+        return reuse_or_compute(Path(self.out_dir) / DONE_FILE, match, compute)
 
 
 def run(budget: Budget, seeds: int, ctx: Context, command: str = "") -> dict[str, Any]:
@@ -95,10 +96,10 @@ def run(budget: Budget, seeds: int, ctx: Context, command: str = "") -> dict[str
     tasks.sort(key=lambda t: (t.method == "transfer", t.env != "robot"))
     results = run_tasks(tasks, jobs=ctx.jobs, address=ctx.address)
     rows = []
-    for task, rewards in zip(tasks, results):
+    for task, result in zip(tasks, results):
         rows += [{"env": task.env, "method": task.method, "run": task.run,
                   "agent_seed": task.run % budget.seeds_for(task.env, seeds),
-                  "interaction": i + 1, "reward": reward} for i, reward in enumerate(rewards)]
+                  "interaction": i + 1, "reward": reward} for i, reward in enumerate(result["rewards"])]
     frame = pd.DataFrame(rows).sort_values(["env", "method", "run", "interaction"])
     write_csv(frame, ctx.out / f"{NAME}.csv")
     plot(frame, ctx.out / NAME)
@@ -106,7 +107,9 @@ def run(budget: Budget, seeds: int, ctx: Context, command: str = "") -> dict[str
             f"{budget.adapt_interactions} interactions)\n\nThe RILI agents of experiment 1 "
             f"({budget.seeds_text(ENVS, seeds)}, {budget.train_interactions} training interactions) meet each "
             f"environment's `new` partner. RILI-Transfer options: `{budget.transfer}`.\n\n{analyse(frame)}"
-            + footer(ctx, command or f"rili experiment {NAME} --budget {budget.name} --seeds {seeds}"))
+            + footer(ctx, command or f"rili experiment {NAME} --budget {budget.name} --seeds {seeds}",
+                     {"training": training_cpu_seconds([r["run_dir"] for r in trained]),
+                      "adaptation": sum(result["seconds"] for result in results)}))
     atomic_write_text(ctx.out / "stats.md", text)
     return {"csv": ctx.out / f"{NAME}.csv", "stats": ctx.out / "stats.md"}
 

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any, Protocol, Sequence
 
 from rili.io import atomic_write_json, plain, read_if_matching
+from rili.logs import elapsed_seconds
 from rili.runs import RunSpec, is_trained, train, train_population
 
 EVAL_FILE = "evaluation.json"
@@ -175,6 +176,26 @@ def run_trainings(specs: Sequence[TrainSpec], runs_dir: str | os.PathLike, jobs:
         for one in result if isinstance(result, list) else [result]:
             by_name[one["name"]] = one
     return [by_name[spec.name] for spec in specs], results[len(tasks):]
+
+
+def training_cpu_seconds(run_dirs: Sequence[str | os.PathLike]) -> float:
+    """What the trainings in ``run_dirs`` took on one thread each, every session of a resumed one included: each
+    run's logged seconds (:func:`rili.logs.elapsed_seconds`), a population member's divided by its population's size,
+    since the members all log their population's wall time (the manifests in ``populations/`` beside the runs say
+    who trained together)."""
+    dirs = [Path(d).resolve() for d in run_dirs]
+    population_size: dict[Path, int] = {}
+    for folder in {d.parent for d in dirs}:
+        for manifest in sorted((folder / "populations").glob("*/population.json")):
+            members = json.loads(manifest.read_text()).get("members", [])
+            for member in members:
+                population_size[(manifest.parent / member).resolve()] = len(members)
+    total = 0.0
+    for d in dirs:
+        elapsed = elapsed_seconds(d)
+        if elapsed:
+            total += elapsed[max(elapsed)] / population_size.get(d, 1)
+    return total
 
 
 # ------------------------------------------------------------------ running tasks

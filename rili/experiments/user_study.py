@@ -39,7 +39,7 @@ from rili.envs.tower import BLOCK_NAMES, DEFAULT_CLOSENESS, DEFAULT_TARGET, FILL
 from rili.experiments import stats
 from rili.experiments.budgets import Budget
 from rili.experiments.common import Context, footer, pyplot, save_figure
-from rili.experiments.runs import TrainSpec, run_tasks, run_trainings
+from rili.experiments.runs import TrainSpec, run_tasks, run_trainings, training_cpu_seconds
 from rili.io import atomic_write_text, reuse_or_compute
 
 NAME = "user-study"
@@ -192,7 +192,8 @@ def run(budget: Budget, seeds: int, ctx: Context, command: str = "", max_slip: f
             f"## The trained agents against each dynamics (cost per interaction, mean action, "
             f"{budget.eval_interactions.get('tower', 100)} interactions)\n\n"
             f"{training}\n\n{analyse(frame)}"
-            + footer(ctx, command or f"rili experiment {NAME} --budget {budget.name} --seeds {seeds}"))
+            + footer(ctx, command or f"rili experiment {NAME} --budget {budget.name} --seeds {seeds}",
+                     {"training": training_cpu_seconds([r["run_dir"] for r in trained])}))
     atomic_write_text(ctx.out / "stats.md", text)
     return {"csv": ctx.out / f"{NAME}.csv", "stats": ctx.out / "stats.md"}
 
