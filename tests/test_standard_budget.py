@@ -18,7 +18,7 @@ STANDARD = BUDGETS["standard"]
 def test_the_standard_budget_is_3000_interactions_under_default_with_enough_seeds():
     b = get_budget("standard")
     assert b is STANDARD and b.name == "standard"
-    assert b.train_interactions == dict.fromkeys(("circle", "driving", "robot", "tower"), 3000)
+    assert b.train_interactions == {"circle": 3000, "driving": 3000, "robot": 3000, "tower": 5000}
     assert b.curve_interactions == dict.fromkeys(("circle", "driving", "robot", "tower"), 3000)
     # The paper's network sizes: no width overrides, so each is the recipe's own, as `rili train` gives it.
     assert b.agent == {"threads": 1} and b.curve_agent == {"threads": 1}

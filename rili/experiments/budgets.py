@@ -1,5 +1,5 @@
 """How much compute each experiment gets: ``smoke`` (tests), ``quick`` (minutes), ``standard`` (3 000 interactions
-per agent under ``default``, enough seeds for the statistics), ``paper`` (the paper's scale).
+per agent under ``default``, Tower 5 000, enough seeds for the statistics), ``paper`` (the paper's scale).
 
 A budget fixes everything that trades time for fidelity: training interactions per
 environment, the agents' network sizes and update rate, evaluation interactions, the
@@ -161,7 +161,9 @@ BUDGETS: dict[str, Budget] = {
         study_per_group=6,
         study_interactions=35,
     ),
-    # 3 000 training interactions per agent on every environment (Robot too), as the shipped models; the paper's
+    # 3 000 training interactions per agent on Circle, Driving and Robot, as the shipped models, and 5 000 on Tower
+    # (the user study's): its interactions are one step each, and it learns its builders one after another, so that
+    # at 3 000 one seed in six still failed one (seed 4, bottom-up 160.0; 4.2 at 5 000, docs/results.md). The paper's
     # networks (no width overrides: the recipe's), the `default` recipe (rili experiment's unless --recipe), the seeds
     # of one training as one population, evaluation as `rili evaluate --interactions 190`. Experiment 1: 10 seeds on
     # Circle and Driving, 5 on Robot; experiment 2: 10 runs of 500 interactions per method, run r from the RILI agent
@@ -169,7 +171,7 @@ BUDGETS: dict[str, Budget] = {
     # condition (participant k meets seed k mod 3).
     "standard": Budget(
         name="standard",
-        train_interactions=dict.fromkeys(("circle", "driving", "robot", "tower"), 3000),
+        train_interactions={"circle": 3000, "driving": 3000, "robot": 3000, "tower": 5000},
         agent={"threads": 1},
         checkpoint_every=100,
         eval_interactions=dict.fromkeys(("circle", "driving", "robot", "tower"), 190),
