@@ -17,6 +17,7 @@ from rili.agents.adapt import METHODS, adapt, partner_env_kwargs
 from rili.agents.bank import build_bank
 from rili.agents.transfer import Transfer
 from rili.cli import main
+from rili.experiments.budgets import BUDGETS
 
 # The paper's recipe: these tests' expectations were set on it (the default one is tested in test_recipes.py).
 TINY = dict(hidden=16, encoder_hidden=16, decoder_hidden=16, batch_size=8, warmup=10, updates_per_step=0.1,
@@ -458,3 +459,23 @@ def test_the_new_partner_benchmark_takes_transfer_options_and_names_a_wrong_one(
     assert wrong.returncode != 0
     assert "unknown RILI-Transfer option(s) explore" in wrong.stderr and "explore_interactions" in wrong.stderr
 
+
+
+def test_the_regret_benchmark_replays_every_bank_row_from_the_partners_state(tiny_run):
+    """benchmarks/transfer_regret.py: each row replayed in a copy of the environment gives the run's reward for the
+    row it executed (the script checks it, or fails), so no row beats the best and the rank of a best row is 0; the
+    bank oracle picks the best row each time, so over its first interaction it is the best row's reward."""
+    done = benchmark("transfer_regret.py", str(tiny_run), "--runs", "2", "--interactions", "4", "--block", "1",
+                     "--budget", "smoke")
+    lines = [json.loads(line) for line in done.stdout.strip().splitlines()]
+    runs, summary = lines[:-1], lines[-1]
+    assert [r["run"] for r in runs] == [0, 1] and summary["runs"] == 2
+    for r in runs:
+        assert len(r["executed"]) == 4 and all(e <= b + 1e-6 for e, b in zip(r["executed"], r["best"]))
+        assert all(rank >= 0 for rank in r["rank"])
+        assert all(rank == 0 for rank, e, b in zip(r["rank"], r["executed"], r["best"]) if e == b)
+        assert r["oracle"][0] == pytest.approx(r["best"][0])  # the same start, the same bank
+    direct = adapt(Agent.load(tiny_run), "new", "transfer", interactions=4, seed=1, progress=False,
+                   **BUDGETS["smoke"].transfer).rewards
+    assert runs[1]["executed"] == pytest.approx(direct, abs=1e-3)  # run r is adapt()'s run with seed r
+    assert summary["mean"]["executed"] == pytest.approx(np.mean([r["executed"] for r in runs], axis=0), abs=1e-3)
