@@ -191,6 +191,25 @@ def test_exploration_schedule(tiny_agent):
         Transfer(tiny_agent, tiny_agent.make_env(partner="new"), remember_rows="yes")
 
 
+def test_exploration_draws_among_the_decoders_best_rows(tiny_agent):
+    """An exploring interaction executes one of the ``explore_top`` best-scored rows (the scores it was chosen with);
+    ``explore_top=None`` draws from the whole bank, as the paper does."""
+    def explored_ranks(explore_top):
+        transfer = Transfer(copy.deepcopy(tiny_agent), tiny_agent.make_env(partner="new"), bank_size=12, epsilon=1.0,
+                            explore_interactions=1000, latent_updates=1, explore_top=explore_top, seed=2)
+        ranks = []
+        for _ in range(30):
+            record = transfer.interact()
+            assert record["explored"]
+            ranks.append(int((record["scores"] > record["scores"][record["choice"]]).sum()))
+        return ranks
+
+    assert max(explored_ranks(3)) <= 2 and len(set(explored_ranks(3))) > 1
+    assert max(explored_ranks(None)) > 2
+    with pytest.raises(ValueError, match="explore_top must be at least 1"):
+        Transfer(tiny_agent, tiny_agent.make_env(partner="new"), explore_top=0)
+
+
 def test_transfer_state_round_trips_everything(tiny_agent):
     """Saved mid-run and restored into a fresh Transfer (another seed, another bank size), it goes
     on exactly as the one never saved: choices, explorations, rewards, and the adapted networks."""
@@ -260,7 +279,11 @@ def test_transfer_options_live_in_one_config(tiny_agent):
     from rili.agents.transfer import TransferConfig
 
     defaults = TransferConfig()
-    assert (defaults.bank_size, defaults.epsilon, defaults.explore_interactions) == (40, 0.3, 50)
+    assert (defaults.bank_size, defaults.epsilon, defaults.explore_interactions, defaults.explore_top) == (40, 0.3, 50, 5)
+    # A state saved before explore_top existed explored the whole bank and goes on doing so.
+    saved = {k: v for k, v in dataclasses.asdict(defaults).items() if k != "explore_top"}
+    assert TransferConfig.saved(saved) == TransferConfig(explore_top=None)
+    assert TransferConfig.saved(defaults.to_dict()) == defaults
     transfer = Transfer(tiny_agent, tiny_agent.make_env(partner="new"), TransferConfig(bank_size=5), epsilon=0.2)
     assert transfer.config == TransferConfig(bank_size=5, epsilon=0.2) and len(transfer.bank) == 5
     with pytest.raises(ValueError, match="unknown RILI-Transfer option.*bank_size"):

@@ -11,11 +11,13 @@ crashed every time).
 After each interaction the encoder and decoder take Equation 1 steps on the new partner's
 interactions. :func:`rili.agents.adapt.adapt` runs it beside RILI-Scratch and RILI-Resume.
 
-Exploration is epsilon-greedy over the bank: with probability epsilon_i a bank trajectory
-drawn uniformly is executed instead of the decoder's best, where epsilon decays linearly from
-``epsilon`` at the first interaction to 0 after ``explore_interactions``. The decoder only
-learns the rewards of what is executed, so a few trajectories it would not pick keep its
-ranking honest early on; afterwards the choice is purely greedy, as in the paper.
+Exploration is epsilon-greedy over the bank: with probability epsilon_i a trajectory drawn
+uniformly from the decoder's ``explore_top`` best-scored ones is executed instead of its best, where
+epsilon decays linearly from ``epsilon`` at the first interaction to 0 after ``explore_interactions``.
+The decoder only learns the rewards of what is executed, so a few trajectories it would not pick keep
+its ranking honest early on; afterwards the choice is purely greedy, as in the paper. The paper draws
+from the whole bank; drawing near the top costs less while the new partner is unknown, and teaches
+the decoder the order of the rows it is choosing between (docs/results.md, experiment 2).
 
 Its options live in :class:`TransferConfig`, once: ``rili adapt``, the experiments and the app
 take their defaults from there. The options that no default, budget or experiment used (replaying the
@@ -65,6 +67,8 @@ class TransferConfig:
             user study lost on its trained builders; docs/results.md, experiment 2).
         buffer_size: interactions of the new partner kept (``None``: the agent's ``buffer_size``; the app keeps
             fewer for a person).
+        explore_top: an exploring interaction draws among this many of the decoder's best-scored rows (None: the
+            whole bank, the paper's draw).
         refresh_bank: an executed row's states in the bank become the ones just observed (False: the paper's, the
             original partners'), so where the state shows the partner (Driving) a row is not scored by how an
             original partner responded to it; where it does not (Circle, Robot, Tower) it changes nothing.
@@ -76,6 +80,7 @@ class TransferConfig:
     bank_size: int = 40
     epsilon: float = 0.3
     explore_interactions: int = 50
+    explore_top: int | None = 5
     latent_updates: int | None = None
     buffer_size: int | None = None
     refresh_bank: bool = True
@@ -89,6 +94,8 @@ class TransferConfig:
             raise ValueError(f"epsilon must lie in [0, 1], got {self.epsilon}")
         if self.explore_interactions < 0:
             raise ValueError(f"explore_interactions must be >= 0, got {self.explore_interactions}")
+        if self.explore_top is not None and self.explore_top < 1:
+            raise ValueError(f"explore_top must be at least 1 row (or None: the whole bank), got {self.explore_top}")
         if self.latent_updates is not None and self.latent_updates < 0:
             raise ValueError(f"latent_updates must be >= 0, got {self.latent_updates}")
         if self.buffer_size is not None and self.buffer_size < 2:
@@ -110,8 +117,10 @@ class TransferConfig:
     @classmethod
     def saved(cls, config: dict[str, Any]) -> "TransferConfig":
         """The options of a saved state (:meth:`Transfer.state_dict`), one of commit 7c8dfa9's or before included:
-        a removed option at its old default is dropped, one in use a ValueError naming it."""
-        return cls(**drop_removed_options(config, REMOVED_TRANSFER_OPTIONS, "the saved RILI-Transfer state"))
+        a removed option at its old default is dropped, one in use a ValueError naming it. A state saved before
+        ``explore_top`` existed explored the whole bank, and goes on doing so."""
+        kept = drop_removed_options(config, REMOVED_TRANSFER_OPTIONS, "the saved RILI-Transfer state")
+        return cls(**{"explore_top": None, **kept})
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -197,11 +206,15 @@ class Transfer:
 
     def choose(self, z: torch.Tensor) -> tuple[int, bool, torch.Tensor]:
         """The bank row to execute under z: the decoder's best, or with probability epsilon_i one
-        drawn uniformly. Returns the row, whether it was drawn, and the scores."""
+        drawn uniformly from its ``explore_top`` best. Returns the row, whether it was drawn, and the scores."""
         scores = self.scores(z)
         explored = bool(self.rng.random() < self.epsilon_at(self.interactions_done))
-        choice = int(self.rng.integers(len(self.bank))) if explored else int(torch.argmax(scores))
-        return choice, explored, scores
+        if not explored:
+            return int(torch.argmax(scores)), False, scores
+        top = self.config.explore_top
+        candidates = (torch.arange(len(scores)) if top is None
+                      else torch.topk(scores.cpu(), min(top, len(scores))).indices)
+        return int(candidates[int(self.rng.integers(len(candidates)))]), True, scores
 
     def plan(self, choice: int) -> np.ndarray:
         """The actions of bank row ``choice``, (H, act_dim): what is executed, open loop."""
