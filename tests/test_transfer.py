@@ -394,6 +394,15 @@ def test_cli_adapt(tiny_run, tmp_path, method, capsys):
         assert agent.interactions_done == 6
 
 
+@pytest.mark.parametrize("given, saved", [("3", 3), ("all", None)])
+def test_cli_adapt_explore_top(tiny_run, tmp_path, given, saved):
+    """``--explore-top N`` or ``all`` (the whole bank, TransferConfig's None) reaches the saved RILI-Transfer state."""
+    out = tmp_path / given
+    assert main(["adapt", str(tiny_run), "--partner", "new", "--method", "transfer", "--interactions", "2",
+                 "--bank-size", "5", "--explore-top", given, "--out", str(out), "--no-progress"]) == 0
+    assert torch.load(out / "transfer.pt", weights_only=False)["config"]["explore_top"] == saved
+
+
 def test_cli_adapt_errors(tiny_run, tmp_path, capsys):
     assert main(["adapt", str(tiny_run), "--partner", "new", "--method", "nope", "--no-progress"]) == 2
     err = capsys.readouterr().err

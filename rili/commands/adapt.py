@@ -11,6 +11,16 @@ from rili.commands import CLIError, check_folder
 HELP = "adapt a trained run to a new partner (RILI-Transfer, -Scratch, -Resume)"
 
 
+def explore_top(value: str) -> int | str:
+    """``--explore-top``: a number of rows, or ``all`` (the whole bank)."""
+    if value == "all":
+        return value
+    try:
+        return int(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a number of rows or 'all', got {value!r}") from None
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from rili.agents.adapt import METHODS
     from rili.agents.transfer import TransferConfig
@@ -29,6 +39,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--explore-interactions", type=int, default=defaults.explore_interactions,
                         help=f"transfer: interactions over which epsilon decays to 0 (default "
                              f"{defaults.explore_interactions})")
+    parser.add_argument("--explore-top", type=explore_top, metavar="N|all",
+                        help=f"transfer: an exploring interaction draws among the decoder's N best-scored rows; all: "
+                             f"the whole bank, the paper's draw (default {defaults.explore_top})")
     parser.add_argument("--latent-updates", type=int, default=defaults.latent_updates,
                         help="transfer: encoder/decoder steps after each interaction (default: the agent's "
                              "updates_per_step x H)")
@@ -52,6 +65,8 @@ def run(args: argparse.Namespace) -> int:
         raise CLIError(f"--interactions must be at least 1, got {args.interactions}")
     options = {f.name: getattr(args, f.name) for f in dataclasses.fields(TransferConfig)
                if getattr(args, f.name, None) is not None}
+    if options.get("explore_top") == "all":
+        options["explore_top"] = None  # the whole bank: None in TransferConfig, which here means "not given"
     if options and args.method != "transfer":
         given = ", ".join("--" + name.replace("_", "-") for name in options)
         raise CLIError(f"{given}: for --method transfer only, not {args.method}; drop "
