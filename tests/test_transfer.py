@@ -279,7 +279,8 @@ def test_transfer_options_live_in_one_config(tiny_agent):
     from rili.agents.transfer import TransferConfig
 
     defaults = TransferConfig()
-    assert (defaults.bank_size, defaults.epsilon, defaults.explore_interactions, defaults.explore_top) == (40, 0.3, 50, 5)
+    assert (defaults.bank_size, defaults.epsilon, defaults.explore_interactions,
+            defaults.explore_top) == (40, 0.3, 50, 5)
     # A state saved before explore_top existed explored the whole bank and goes on doing so.
     saved = {k: v for k, v in dataclasses.asdict(defaults).items() if k != "explore_top"}
     assert TransferConfig.saved(saved) == TransferConfig(explore_top=None)
@@ -490,7 +491,6 @@ def test_the_new_partner_benchmark_takes_transfer_options_and_names_a_wrong_one(
     wrong = new_partner_runs(*command, "--set", "explore=3", check=False)
     assert wrong.returncode != 0
     assert "unknown RILI-Transfer option(s) explore" in wrong.stderr and "explore_interactions" in wrong.stderr
-
 
 
 def test_the_regret_benchmark_replays_every_bank_row_from_the_partners_state(tiny_run):
