@@ -2,7 +2,7 @@
 
     python benchmarks/transfer_regret.py pretrained:circle --runs 3 --interactions 100
 
-runs RILI-Transfer with the new partner as experiment 2 does (run r seeded with r; ``--budget``'s options and
+runs RILI-Transfer with the new partner (``--partner``) as experiment 2 does (run r seeded with r; ``--budget``'s options and
 ``--set``'s on top) and, before each interaction, plays every bank trajectory in a copy of the environment from the
 partner's state at that moment: what each would have earned. Per block of ``--block`` interactions it gives the
 executed trajectory's reward, the best one's, the executed one's rank among them (0: the best) and the Spearman
@@ -94,6 +94,8 @@ def blocks(values: np.ndarray, block: int) -> list[float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("agent", help="checkpoint, run directory or pretrained:NAME")
+    parser.add_argument("--partner", default=PARTNER,
+                        help="the partner to transfer to (default: experiment 2's new partner; Tower: e.g. ends-in)")
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--interactions", type=int, default=100)
     parser.add_argument("--block", type=int, default=10, help="interactions per row of the summary")
@@ -108,9 +110,9 @@ def main() -> None:
         options = {**get_budget(args.budget).transfer, **overrides(args.set)}
         TransferConfig.make(**options)
         agent = Agent.load(args.agent)
+        env_kwargs = partner_env_kwargs(agent, args.partner)
     except (ValueError, FileNotFoundError) as error:
         parser.error(str(error))
-    env_kwargs = partner_env_kwargs(agent, PARTNER)
     started, runs = time.perf_counter(), []
     for run in range(args.runs):
         measured, bank_actions = transfer_run(agent, env_kwargs, options, run, args.interactions)

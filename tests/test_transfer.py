@@ -511,3 +511,6 @@ def test_the_regret_benchmark_replays_every_bank_row_from_the_partners_state(tin
                    **BUDGETS["smoke"].transfer).rewards
     assert runs[1]["executed"] == pytest.approx(direct, abs=1e-3)  # run r is adapt()'s run with seed r
     assert summary["mean"]["executed"] == pytest.approx(np.mean([r["executed"] for r in runs], axis=0), abs=1e-3)
+    wrong = benchmark("transfer_regret.py", str(tiny_run), "--partner", "nobody", check=False)
+    assert wrong.returncode != 0 and "Traceback" not in wrong.stderr
+    assert "unknown partner 'nobody'; accepted:" in wrong.stderr
