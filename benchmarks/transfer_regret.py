@@ -3,9 +3,9 @@
     python benchmarks/transfer_regret.py pretrained:circle --runs 3 --interactions 100
 
 runs RILI-Transfer with the new partner (``--partner``) as experiment 2 does (run r seeded with r; ``--budget``'s
-options and ``--set``'s on top) and, before each interaction, plays every bank trajectory in a copy of the
-environment from the partner's state at that moment: what each would have earned. Per block of ``--block`` interactions it gives the
-executed trajectory's reward, the best one's, the executed one's rank among them (0: the best) and the Spearman
+options and ``--set``'s on top) and, before each interaction, plays every bank trajectory in a copy of the environment
+from the partner's state at that moment: what each would have earned. Per block of ``--block`` interactions it gives
+the executed trajectory's reward, the best one's, the executed one's rank among them (0: the best) and the Spearman
 correlation of RILI-Transfer's scores with the true rewards. Beside it, the *bank oracle*: the same bank, each
 interaction's trajectory chosen by its true reward, the partner responding to it, which shows what choosing rows one
 interaction at a time (RILI-Transfer's procedure) reaches with a decoder that is never wrong.
