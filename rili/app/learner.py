@@ -89,8 +89,8 @@ class Proposal:
         distances: how far each block was pushed towards the person (``BLOCK_NAMES`` order;
             fraction of the table depth, 1 = right at the person).
         choice: RILI-Transfer's bank row (``None`` for the other agents).
-        explored: whether RILI-Transfer drew that row (from its 5 best-scored, by default) instead of the best
-            (``None`` otherwise).
+        explored: whether RILI-Transfer drew that row at random (among its ``TransferConfig.explore_top``
+            best-scored) instead of taking the best (``None`` for the other agents).
     """
 
     distances: list[float]
