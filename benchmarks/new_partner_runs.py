@@ -8,7 +8,8 @@ method (run r seeded with r, as ``rili experiment new-partner`` does; RILI-Trans
 interaction over the first 50 interactions, the first and last fifth and the whole run (means over the runs, and the
 standard deviation of the runs' means), where the runs' mean curve has covered 90 % of the way from its first 10
 interactions' mean to its last 100's (``converged_at``) and where it comes within 10 % of its last fifth
-(``within_tolerance``), first and for good, as the experiment's stats.md gives them. ``--save`` writes the rewards
+(``within_tolerance``), first and for good, and where each run on its own covers 90 % (median and range,
+``each_run_converged``), as the experiment's stats.md gives them. ``--save`` writes the rewards
 (runs x interactions) per method as .npy.
 
 ``--methods frozen`` adds a reference that is not a method of experiment 2: the trained agent as it is, playing the
@@ -29,7 +30,7 @@ from rili.agents.adapt import METHODS, adapt, partner_env_kwargs
 from rili.agents.transfer import TransferConfig
 from rili.commands.train import overrides
 from rili.experiments.budgets import get_budget
-from rili.experiments.new_partner import EARLY, PARTNER, converged_at, within_tolerance
+from rili.experiments.new_partner import EARLY, PARTNER, converged_at, each_run_converged, within_tolerance
 
 
 REFERENCE = "frozen"  # the trained agent unadapted: not one of experiment 2's methods
@@ -92,6 +93,7 @@ def main() -> None:
                           "all": round(float(means.mean()), 1), "sd_of_run_means": round(float(means.std(ddof=1)), 1)
                           if args.runs > 1 else None,
                           "converged_90_percent_at": converged, "converged_90_percent_for_good": kept,
+                          "each_run_converged_90_percent": each_run_converged(rewards),
                           "within_10_percent_first": first, "within_10_percent_for_good": settled,
                           "seconds": round(time.perf_counter() - started)}), flush=True)
 

@@ -406,6 +406,19 @@ def test_converged_at_finds_where_the_running_mean_has_covered_90_percent_of_its
     assert converged_at(np.full(200, -7.0)) == (None, None)
 
 
+def test_each_run_converged_gives_the_median_and_range_of_the_runs_own_points():
+    from rili.experiments.new_partner import each_run_converged
+
+    def settling_at(k):  # -1000, then -100 from interaction k + 1: 90 % of the way first at k + 9
+        return np.r_[np.full(k, -1000.0), np.full(500 - k, -100.0)]
+
+    # Points 20, 40, 110: the median is the middle run's, not the mean curve's (which waits for the slowest).
+    assert each_run_converged(np.stack([settling_at(11), settling_at(31), settling_at(101)])) == "40 (20-110)"
+    assert each_run_converged(np.stack([settling_at(11), settling_at(31)])) == "30 (20-40)"
+    # A run that never covers its way is later than every other: half of the runs never, the median never.
+    assert each_run_converged(np.stack([settling_at(11), np.full(500, -7.0)])) == "never (20-never)"
+
+
 @pytest.mark.slow
 @SHARES_SMOKE_DIR
 def test_user_study_end_to_end(smoke_dir):

@@ -144,6 +144,15 @@ def converged_at(curve: np.ndarray, share: float = CONVERGE_SHARE, start: int = 
     return first_and_for_good(covered >= share, window)
 
 
+def each_run_converged(runs: np.ndarray) -> str:
+    """Where each run (a row of ``runs``) on its own first covers 90 % of its way (:func:`converged_at`), as "median
+    (earliest-latest)"; a run that never does counts as later than every other and reads "never". The mean curve's
+    point follows its slowest runs; this says where a typical run settles."""
+    points = [np.inf if p is None else p for p in (converged_at(run)[0] for run in np.asarray(runs, dtype=float))]
+    text = lambda p: "never" if np.isinf(p) else f"{p:g}"  # noqa: E731
+    return f"{text(np.median(points))} ({text(min(points))}-{text(max(points))})"
+
+
 def first_and_for_good(inside: np.ndarray, window: int) -> tuple[int | None, int | None]:
     """The first interaction (1-based) of a running mean over ``window`` where ``inside`` holds, and the first from
     which on it holds to the end (None where there is none); interactions before the first full window count as
@@ -180,10 +189,11 @@ def analyse(frame: pd.DataFrame) -> str:
                f"way from its first {CONVERGE_START} interactions' mean to its last {CONVERGE_END}'s, \"stays\" the "
                f"first from which on it stays so; \"within {SETTLE_TOLERANCE:.0%} at\" the first where it is within "
                f"{SETTLE_TOLERANCE:.0%} of its last {late} interactions' mean, and the first from which on it "
-               "stays so.\n")
+               "stays so; \"each run\" where every run on its own first has covered "
+               f"{CONVERGE_SHARE:.0%} of its way: median (earliest-latest).\n")
     out.append(f"| env | method | runs | first {EARLY} | first | last | all | {CONVERGE_SHARE:.0%} at | stays | "
-               f"within {SETTLE_TOLERANCE:.0%} at | stays from |")
-    out.append("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+               f"each run | within {SETTLE_TOLERANCE:.0%} at | stays from |")
+    out.append("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     anovas, tests = {}, []
     for env in [e for e in ENVS if e in set(frame["env"])]:
         sub = frame[frame["env"] == env]
@@ -196,7 +206,8 @@ def analyse(frame: pd.DataFrame) -> str:
             reached, stays = (("never" if i is None else i) for i in within_tolerance(runs.mean(0), late))
             converged, kept = (("never" if i is None else i) for i in converged_at(runs.mean(0)))
             out.append(f"| {env} | {LABELS[method]} | {len(runs)} | {fmt(runs[:, :EARLY].mean(1))} | {fmt(first)} "
-                       f"| {fmt(last)} | {fmt(whole)} | {converged} | {kept} | {reached} | {stays} |")
+                       f"| {fmt(last)} | {fmt(whole)} | {converged} | {kept} | {each_run_converged(runs)} | {reached} "
+                       f"| {stays} |")
         if len(late_means) >= 2 and min(len(v) for v in late_means.values()) >= 2:
             per_run = pd.DataFrame([{"method": m, "reward": v} for m, vals in late_means.items() for v in vals])
             anovas[f"{env}: last {late}, subjects = runs"] = stats.oneway_anova(per_run, "reward", "method")
