@@ -288,6 +288,7 @@ def test_changing_partners_end_to_end(smoke_dir):
     text = analyse_csv(out / "changing-partners.csv", out / "upper-bound.csv")
     assert "average: RM, subjects = slots" in text and "upper bound" in text
     assert "partial eta^2" in (out / "stats.md").read_text()
+    assert "## Average cost per seed" in (out / "stats.md").read_text() and "probe R²" in (out / "stats.md").read_text()
 
     # A rerun trains nothing again: the checkpoints stay as they were, and the CPU time stated is the trainings' own.
     cpu = re.compile(r"CPU time of the results.*: training [0-9.]+ h \(([0-9]+) s\)")
@@ -386,6 +387,28 @@ def test_training_cpu_time_counts_a_population_once_and_every_session_of_a_resum
     (tmp_path / "killed-before-its-first-row").mkdir()
     assert training_cpu_seconds([alone, *members, tmp_path / "killed-before-its-first-row"]) == pytest.approx(14.0)
     assert training_cpu_seconds([alone]) == pytest.approx(6.0)
+
+
+def test_seed_summary_gives_each_seeds_average_and_the_probe_at_the_end_of_training(tmp_path):
+    from rili.experiments.changing_partners import final_probe_r2, seed_summary
+    from rili.logs import COLUMNS
+
+    # Seed s of RILI costs 10 (s + 1) on dynamics1 and 30 (s + 1) on dynamics2: its average 20 (s + 1).
+    frame = pd.DataFrame([{"env": "circle", "method": method, "dynamics": dyn, "seed": s, "interaction": i,
+                           "cost": (10 if dyn == "dynamics1" else 30) * (s + 1) * (2 if method == "sac" else 1)}
+                          for method in ("sac", "rili") for dyn in ("dynamics1", "dynamics2") for s in range(3)
+                          for i in (1, 2)])
+    run = tmp_path / "circle-rili-default-s0"
+    run.mkdir()
+    rows = [dict.fromkeys(COLUMNS, "") | {"interaction": i, "partner": "dynamics1", "cost": 1.0} for i in (99, 100, 101)]
+    rows[1]["latent_r2"], rows[0]["latent_r2"] = 0.75, 0.25  # logged at 99 and 100, not at 101: the last is 0.75
+    pd.DataFrame(rows, columns=COLUMNS).to_csv(run / "progress.csv", index=False)
+    assert final_probe_r2(run) == 0.75
+    assert np.isnan(final_probe_r2(tmp_path / "missing"))
+    text = seed_summary(frame, {("circle", "rili"): [0.75, 0.5, float("nan")], ("circle", "sac"): [float("nan")] * 3})
+    assert "| circle | RILI | 3 | 40.0 | 40.0 | 20.0 to 60.0 | 0.62 (0.50 to 0.75) |" in text
+    assert "| circle | SAC | 3 | 80.0 | 80.0 | 40.0 to 120.0 | — |" in text
+    assert "probe R²" not in seed_summary(frame)
 
 
 def test_converged_at_finds_where_the_running_mean_has_covered_90_percent_of_its_way():

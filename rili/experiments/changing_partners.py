@@ -14,7 +14,7 @@ Outputs in the experiment folder:
 - ``upper-bound.csv`` — the planner's interactions: ``env, dynamics, interaction, cost``;
 - ``changing-partners.png`` / ``.pdf`` — per environment, the cost per dynamics and their
   average, one bar per method (SEM error bars), the upper bound as a line;
-- ``stats.md`` — the ANOVAs and post-hoc tests of :func:`analyse`.
+- ``stats.md`` — each seed's average cost and latent probe, the ANOVAs and post-hoc tests of :func:`analyse`.
 
 Statistics (see :func:`analyse`): the subjects of the one-way repeated-measures ANOVA across
 the five methods are *evaluation slots* (seed, interaction index): every method is measured
@@ -101,7 +101,10 @@ def run(budget: Budget, seeds: int, ctx: Context, command: str = "") -> dict[str
     write_csv(frame, ctx.out / f"{NAME}.csv")
     write_csv(bound, ctx.out / "upper-bound.csv")
     plot(frame, bound, ctx.out / NAME)
-    report = analyse(frame, bound)
+    probe = {}
+    for result in trained:
+        probe.setdefault((result["env"], result["algorithm"]), []).append(final_probe_r2(result["run_dir"]))
+    report = analyse(frame, bound, probe)
     wall = {r["name"]: round(r["seconds"], 1) for r in trained}
     text = (f"# Experiment 1: changing partners (budget `{budget.name}`, {budget.seeds_text(ENVS, seeds)})\n\n"
             f"Training interactions: {budget.train_interactions}; agent overrides: `{budget.agent}`; "
@@ -125,11 +128,45 @@ def _methods_in(frame: pd.DataFrame) -> list[str]:
     return [m for m in METHODS if m in present] + [m for m in present if m not in METHODS]
 
 
-def analyse(frame: pd.DataFrame, bound: pd.DataFrame | None = None) -> str:
-    """The statistics of experiment 1 as markdown: a table of means and, per env and dynamics,
-    the repeated-measures ANOVA (subjects = (seed, interaction) slots), partial eta squared,
-    Holm-corrected paired t-tests, the ANOVA on seed means when there are >= 2 seeds, and the
-    paper's between-subjects ANOVA on interactions."""
+def final_probe_r2(run_dir: str | Path) -> float:
+    """The latent probe's R^2 (:func:`rili.agents.diagnostics.buffer_latent_r2`: how well z tells the partner's true
+    strategy, on the training buffer) at the last interaction the training logged it; NaN where it never did (no
+    learned latent, or no log)."""
+    path = Path(run_dir) / "progress.csv"
+    if not path.exists():
+        return float("nan")
+    logged = pd.read_csv(path, usecols=["latent_r2"])["latent_r2"].dropna()
+    return float(logged.iloc[-1]) if len(logged) else float("nan")
+
+
+def seed_summary(frame: pd.DataFrame, probe: dict[tuple[str, str], list[float]] | None = None) -> str:
+    """Markdown: per env and method, each seed's average cost over the dynamics as mean (median, range) over seeds,
+    and with ``probe`` (``{(env, method): [R^2 per seed]}``, :func:`final_probe_r2`) the latent probe's R^2 at the
+    end of training, mean (range); "—" for a method without a learned latent."""
+    per_seed = frame.groupby(["env", "method", "seed"])["cost"].mean()
+    out = ["## Average cost per seed: mean (median, range over seeds)" + ("; the latent probe at the end of training"
+           if probe else "") + "\n"]
+    out += ["| env | method | seeds | average cost | median | range |" + (" probe R² |" if probe else ""),
+            "|---|---|---:|---:|---:|---:|" + ("---:|" if probe else "")]
+    for env in sorted(frame["env"].unique(), key=lambda e: ENVS.index(e) if e in ENVS else 99):
+        for method in _methods_in(frame[frame["env"] == env]):
+            costs = per_seed[env][method]
+            row = (f"| {env} | {LABELS.get(method, method)} | {len(costs)} | {costs.mean():.1f} | {costs.median():.1f}"
+                   f" | {costs.min():.1f} to {costs.max():.1f} |")
+            if probe:
+                r2 = np.asarray(probe.get((env, method), []), dtype=float)
+                r2 = r2[np.isfinite(r2)]
+                row += f" {r2.mean():.2f} ({r2.min():.2f} to {r2.max():.2f}) |" if len(r2) else " — |"
+            out.append(row)
+    return "\n".join(out) + "\n"
+
+
+def analyse(frame: pd.DataFrame, bound: pd.DataFrame | None = None,
+            probe: dict[tuple[str, str], list[float]] | None = None) -> str:
+    """The statistics of experiment 1 as markdown: a table of means, each seed's average (:func:`seed_summary`, with
+    the latent probe's R^2 where ``probe`` is given) and, per env and dynamics, the repeated-measures ANOVA
+    (subjects = (seed, interaction) slots), partial eta squared, Holm-corrected paired t-tests, the ANOVA on seed
+    means when there are >= 2 seeds, and the paper's between-subjects ANOVA on interactions."""
     data = with_average(frame)
     data = data.assign(slot=data["seed"].astype(str) + ":" + data["interaction"].astype(str))
     methods = _methods_in(data)
@@ -151,6 +188,7 @@ def analyse(frame: pd.DataFrame, bound: pd.DataFrame | None = None) -> str:
             cells = [f"{b[d]:.1f}" if d in b else "—" for d in DYNAMICS] + [f"{b.mean():.1f}"]
             out.append(f"| {env} | *upper bound (planner)* | " + " | ".join(cells) + " |")
     out.append("")
+    out.append(seed_summary(frame, probe))
 
     seeds = data["seed"].nunique()
     for env in sorted(data["env"].unique(), key=lambda e: ENVS.index(e) if e in ENVS else 99):
