@@ -110,6 +110,16 @@ def test_a_population_trains_into_ordinary_run_directories_and_resumes(tmp_path,
     assert code == 2 and "already holds a population" in err
 
 
+def test_experiment_status_runs_nothing_and_says_what_is_left(tmp_path, capsys):
+    out = tmp_path / "results" / "new-partner"
+    code, stdout, _ = run(capsys, "experiment", "new-partner", "--budget", "smoke", "--out", str(out), "--status")
+    assert code == 0 and not (tmp_path / "results").exists()
+    assert "robot rili default" in stdout and "0 trained, 0 evaluated" in stdout
+    assert "adaptation runs: 0 of" in stdout and "CPU h so far" in stdout
+    code, _, err = run(capsys, "experiment", "new-partner", "--budget", "smoke", "--recipe", "fast", "--status")
+    assert code != 0 and "unknown recipe 'fast'" in err
+
+
 def test_corrupt_checkpoint_is_one_clear_line(tmp_path, capsys):
     (tmp_path / "checkpoint.pt").write_bytes(b"\x00garbage")
     code, _, err = run(capsys, "evaluate", str(tmp_path))

@@ -12,7 +12,7 @@ import pytest
 from scipy import stats as sps
 
 from rili.demo import stand_still_costs
-from rili.experiments import run_experiment, stats
+from rili.experiments import experiment_status, run_experiment, stats
 from rili.experiments.budgets import BUDGETS, PlannerSettings
 
 
@@ -267,7 +267,11 @@ def test_changing_partners_end_to_end(smoke_dir):
     from rili.experiments.changing_partners import DYNAMICS, METHODS, analyse_csv
 
     out = smoke_dir / "changing-partners"
+    before = experiment_status("changing-partners", budget="smoke", out=out)
+    assert "(0%), 0 of" in before and not out.exists()  # and it made nothing
     paths = run_experiment("changing-partners", budget="smoke", out=out)
+    after = experiment_status("changing-partners", budget="smoke", out=out)
+    assert "(100%)" in after and after.count("1 trained, 1 evaluated") == 3 * len(METHODS), after
     for name in ("changing-partners.csv", "changing-partners.png", "changing-partners.pdf", "stats.md",
                  "upper-bound.csv"):
         assert (out / name).stat().st_size > 0, name
@@ -322,6 +326,10 @@ def test_new_partner_end_to_end(smoke_dir):
         assert (rewards <= 0).all() and rewards.mean() > -3 * still, env
     report = analyse_csv(paths["csv"])
     assert "One-way ANOVA across methods" in report and "| within 10% at | stays from |" in report
+    runs = 3 * len(METHODS) * smoke.adapt_runs
+    assert f"adaptation runs: {runs} of {runs} done" in experiment_status("new-partner", budget="smoke", out=out)
+    assert f"adaptation runs: 0 of {runs} done" in experiment_status("new-partner", budget="smoke",
+                                                                     out=smoke_dir / "elsewhere")
 
 
 @pytest.mark.slow

@@ -32,13 +32,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(module:Class)")
     parser.add_argument("--set", nargs="+", metavar="KEY=VALUE",
                         help="precision=float32, bfloat16 or auto: every training's updates (default float32)")
+    parser.add_argument("--status", action="store_true",
+                        help="run nothing: say how far the experiment has got (per training its logged "
+                             "interactions, finished and evaluated seeds; new-partner: its adaptation runs)")
 
 
 def run(args: argparse.Namespace) -> int:
     from rili.commands.train import precision_set
-    from rili.experiments import run_experiment
+    from rili.experiments import experiment_status, run_experiment
 
     precision = precision_set(args.set, "experiment")
+    if args.status:
+        print(experiment_status(args.name, budget=args.budget, seeds=args.seeds, out=args.out, runs=args.runs,
+                                recipe=args.recipe, envs=args.env, precision=precision))
+        return 0
     command = "rili " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:] else ""
     paths = run_experiment(args.name, budget=args.budget, seeds=args.seeds, jobs=args.jobs,
                            ray_address=args.ray_address, out=args.out, runs=args.runs, command=command,

@@ -43,13 +43,54 @@ def run_experiment(name: str, budget: str = "quick", seeds: int | None = None, j
     agent's (:class:`~rili.agents.config.AgentConfig`; None: the budget's, float32). It is part of each training's
     configuration, so trainings of another precision in ``runs`` are not reused (an error names them).
     """
-    from rili.agents.config import DEFAULT_RECIPE, RECIPES
     from rili.experiments import changing_partners, learning_curves, new_partner, user_study
     from rili.experiments.common import make_context
 
     modules = {"changing-partners": changing_partners, "new-partner": new_partner, "user-study": user_study,
                "learning-curves": learning_curves}
-    if name not in modules:
+    b, n_seeds, recipes = _settings(name, budget, seeds, recipe, envs, population_size, precision)
+    ctx = make_context(name, budget, out, runs, jobs, ray_address, population_size)
+    if name == "learning-curves":
+        return learning_curves.run(b, n_seeds, ctx, command=command, envs=tuple(envs or ("circle",)),
+                                   recipes=tuple(recipes))
+    return modules[name].run(b, n_seeds, ctx, command=command)
+
+
+def experiment_status(name: str, budget: str = "quick", seeds: int | None = None,
+                      out: str | os.PathLike | None = None, runs: str | os.PathLike | None = None,
+                      recipe: Sequence[str] | str | None = None, envs: Sequence[str] | None = None,
+                      precision: str | None = None) -> str:
+    """How far :func:`run_experiment` with these arguments has got, read from its folders (nothing is run or made):
+    per training its logged interactions, finished and evaluated seeds; for ``new-partner`` its adaptation runs
+    done (:mod:`rili.experiments.status`)."""
+    from rili.experiments import changing_partners, learning_curves, new_partner, user_study
+    from rili.experiments.common import folders
+    from rili.experiments.status import status_text, training_status
+
+    b, n_seeds, recipes = _settings(name, budget, seeds, recipe, envs, None, precision)
+    out_path, runs_path = folders(name, budget, out, runs)
+    adaptations = None
+    if name == "changing-partners":
+        specs = changing_partners.train_specs(b, n_seeds)
+    elif name == "new-partner":
+        specs = new_partner.training_specs(b, n_seeds)
+        tasks = new_partner.adapt_tasks(b, n_seeds, out_path, runs_path)
+        adaptations = (sum(task.is_done() for task in tasks), len(tasks))
+    elif name == "user-study":
+        specs = user_study.train_specs(b, n_seeds)
+    else:
+        specs = learning_curves.train_specs(b, n_seeds, tuple(envs or ("circle",)), tuple(recipes))
+    return status_text(f"{name}, budget {b.name}", training_status(specs, runs_path), runs_path, adaptations)
+
+
+def _settings(name: str, budget: str, seeds: int | None, recipe: Sequence[str] | str | None,
+              envs: Sequence[str] | None, population_size: int | None,
+              precision: str | None) -> tuple[Any, int, list[str]]:
+    """The budget as ``run_experiment``'s arguments change it, the seeds and the recipes (learning-curves' default:
+    the paper's and ``default``); ValueError for a wrong one."""
+    from rili.agents.config import DEFAULT_RECIPE, RECIPES
+
+    if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {name!r}; accepted: {', '.join(EXPERIMENTS)}")
     recipes = [recipe] if isinstance(recipe, str) else list(recipe or [])
     for r in recipes:
@@ -67,15 +108,13 @@ def run_experiment(name: str, budget: str = "quick", seeds: int | None = None, j
         b = dataclasses.replace(b, seeds=n_seeds, env_seeds={})
     if population_size is not None and population_size < 1:
         raise ValueError(f"--population-size must be at least 1, got {population_size}")
-    if name == "learning-curves":
-        ctx = make_context(name, budget, out, runs, jobs, ray_address, population_size)
-        return learning_curves.run(b, n_seeds, ctx, command=command, envs=tuple(envs or ("circle",)),
-                                   recipes=tuple(recipes or ("paper", DEFAULT_RECIPE)))
-    if envs:
-        raise ValueError("--env is for learning-curves; the paper's experiments fix their environments")
-    b = dataclasses.replace(b, agent={**b.agent, "recipe": recipes[0] if recipes else DEFAULT_RECIPE})
-    ctx = make_context(name, budget, out, runs, jobs, ray_address, population_size)
-    return modules[name].run(b, n_seeds, ctx, command=command)
+    if name != "learning-curves":
+        if envs:
+            raise ValueError("--env is for learning-curves; the paper's experiments fix their environments")
+        b = dataclasses.replace(b, agent={**b.agent, "recipe": recipes[0] if recipes else DEFAULT_RECIPE})
+    elif not recipes:
+        recipes = ["paper", DEFAULT_RECIPE]
+    return b, n_seeds, recipes
 
 
-__all__ = ["EXPERIMENTS", "run_experiment"]
+__all__ = ["EXPERIMENTS", "experiment_status", "run_experiment"]

@@ -39,12 +39,19 @@ class Context:
         return time.perf_counter() - self.started
 
 
+def folders(experiment: str, budget: str, out: str | os.PathLike | None = None,
+            runs: str | os.PathLike | None = None) -> tuple[Path, Path]:
+    """The experiment's folder and its runs folder: ``out`` defaults to ``results/<budget>/<experiment>``, ``runs`` to
+    ``out/../runs``."""
+    out_path = Path(out) if out is not None else Path("results") / budget / experiment
+    return out_path, Path(runs) if runs is not None else out_path.parent / "runs"
+
+
 def make_context(experiment: str, budget: str, out: str | os.PathLike | None = None,
                  runs: str | os.PathLike | None = None, jobs: int = 1, address: str | None = None,
                  population_size: int | None = None) -> Context:
-    """Resolve the folders: ``out`` defaults to ``results/<budget>/<experiment>``, ``runs`` to ``out/../runs``."""
-    out_path = Path(out) if out is not None else Path("results") / budget / experiment
-    runs_path = Path(runs) if runs is not None else out_path.parent / "runs"
+    """Resolve the folders (:func:`folders`) and make them."""
+    out_path, runs_path = folders(experiment, budget, out, runs)
     if int(jobs) != jobs or jobs < 1:  # refused before any folder is made
         raise ValueError(f"--jobs must be an integer >= 1, got {jobs}")
     for option, path in (("--out", out_path), ("--runs", runs_path)):

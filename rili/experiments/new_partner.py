@@ -26,8 +26,8 @@ from rili.experiments import stats
 from rili.experiments.budgets import Budget
 from rili.experiments.changing_partners import ENVS, train_specs
 from rili.experiments.common import Context, footer, pyplot, save_figure, write_csv
-from rili.experiments.runs import run_tasks, run_trainings, training_cpu_seconds
-from rili.io import atomic_write_text, reuse_or_compute
+from rili.experiments.runs import TrainSpec, run_tasks, run_trainings, training_cpu_seconds
+from rili.io import atomic_write_text, read_if_matching, reuse_or_compute
 from rili.plots import running_mean
 
 NAME = "new-partner"
@@ -72,8 +72,6 @@ class AdaptTask:
         from rili.agents.adapt import adapt
 
         options = self.options if self.method == "transfer" else {}
-        match = {"settings": {"run": str(self.run_dir), "method": self.method, "interactions": self.interactions,
-                              "seed": self.seed, "options": options}}
 
         def compute() -> dict[str, Any]:
             agent = Agent.load(Path(self.run_dir) / "checkpoint.pt")
@@ -81,19 +79,39 @@ class AdaptTask:
                            out=self.out_dir, progress=False, **options)
             return {"rewards": [float(r) for r in result.rewards], "seconds": result.seconds}
 
-        return reuse_or_compute(Path(self.out_dir) / DONE_FILE, match, compute)
+        return reuse_or_compute(Path(self.out_dir) / DONE_FILE, self.settings(), compute)
+
+    def settings(self) -> dict[str, Any]:
+        """What its ``done.json`` records the run was made with; one made otherwise is made again."""
+        options = self.options if self.method == "transfer" else {}
+        return {"settings": {"run": str(self.run_dir), "method": self.method, "interactions": self.interactions,
+                             "seed": self.seed, "options": options}}
+
+    def is_done(self) -> bool:
+        """Whether its ``done.json`` holds this run's rewards."""
+        return read_if_matching(Path(self.out_dir) / DONE_FILE, self.settings()) is not None
+
+
+def training_specs(budget: Budget, seeds: int) -> list[TrainSpec]:
+    """The agents experiment 2 adapts: experiment 1's RILI ones."""
+    return train_specs(budget, seeds, methods=("rili",))
+
+
+def adapt_tasks(budget: Budget, seeds: int, out: str | Path, runs: str | Path) -> list[AdaptTask]:
+    """Experiment 2's adaptation runs: ``budget.adapt_runs`` per environment and method, run r adapting the agent of
+    seed r mod the environment's seeds, each kept in ``out/adapt/``; the slow ones (Scratch and Resume train, Robot
+    most) first."""
+    agents = {(spec.env, spec.seed): str(Path(runs) / spec.name) for spec in training_specs(budget, seeds)}
+    tasks = [AdaptTask(env, method, r, agents[(env, r % budget.seeds_for(env, seeds))], budget.adapt_interactions,
+                       str(Path(out) / "adapt" / f"{env}-{method}-r{r}"), dict(budget.transfer))
+             for env in ENVS for method in METHODS for r in range(budget.adapt_runs)]
+    return sorted(tasks, key=lambda t: (t.method == "transfer", t.env != "robot"))
 
 
 def run(budget: Budget, seeds: int, ctx: Context, command: str = "") -> dict[str, Any]:
     """Make sure experiment 1's RILI agents exist (training any that are missing), adapt, report."""
-    specs = train_specs(budget, seeds, methods=("rili",))
-    trained, _ = run_trainings(specs, ctx.runs, ctx.jobs, ctx.address, ctx.population_size)
-    run_dirs = {(r["env"], r["seed"]): r["run_dir"] for r in trained}
-    tasks = [AdaptTask(env, method, r, run_dirs[(env, r % budget.seeds_for(env, seeds))], budget.adapt_interactions,
-                       str(ctx.out / "adapt" / f"{env}-{method}-r{r}"), dict(budget.transfer))
-             for env in ENVS for method in METHODS for r in range(budget.adapt_runs)]
-    # Scratch and Resume train (slow), Transfer only adapts its encoder: the slow ones first.
-    tasks.sort(key=lambda t: (t.method == "transfer", t.env != "robot"))
+    trained, _ = run_trainings(training_specs(budget, seeds), ctx.runs, ctx.jobs, ctx.address, ctx.population_size)
+    tasks = adapt_tasks(budget, seeds, ctx.out, ctx.runs)
     results = run_tasks(tasks, jobs=ctx.jobs, address=ctx.address)
     rows = []
     for task, result in zip(tasks, results):

@@ -57,6 +57,18 @@ class TrainSpec(RunSpec):
     eval_seed: int = 12345
 
 
+def evaluation_settings(spec: TrainSpec) -> dict[str, Any]:
+    """What ``evaluation.json`` records its evaluation was made with; one made otherwise is made again."""
+    return {"settings": {"interactions": spec.eval_interactions, "seed": spec.eval_seed, "policy": "mean",
+                         "trained_interactions": spec.interactions}}
+
+
+def is_evaluated(spec: TrainSpec, run_dir: str | os.PathLike) -> bool:
+    """Whether ``run_dir/evaluation.json`` holds every partner of ``spec``'s evaluation, made with its settings."""
+    stored = read_if_matching(Path(run_dir) / EVAL_FILE, evaluation_settings(spec))
+    return stored is not None and all(p in stored["costs"] for p in spec.eval_partners)
+
+
 def evaluate_run(spec: TrainSpec, run_dir: str | os.PathLike, agent: Any | None = None) -> dict[str, list[float]]:
     """Per-interaction evaluation costs of the trained run, ``{partner: [cost, ...]}``.
 
@@ -64,8 +76,7 @@ def evaluate_run(spec: TrainSpec, run_dir: str | os.PathLike, agent: Any | None 
     the agent loaded from the checkpoint if not given) and written atomically, a partner at a time.
     """
     path = Path(run_dir) / EVAL_FILE
-    match = {"settings": {"interactions": spec.eval_interactions, "seed": spec.eval_seed, "policy": "mean",
-                          "trained_interactions": spec.interactions}}
+    match = evaluation_settings(spec)
     stored = read_if_matching(path, match) or {**match, "costs": {}}
     missing = [p for p in spec.eval_partners if p not in stored["costs"]]
     if missing:
