@@ -249,6 +249,12 @@ def test_a_run_directory_refuses_another_training(tmp_path):
     other = TrainSpec("circle", "sac", 0, 8, {"switch_prob": 0.01}, {**smoke.agent, "hidden": 8}, 4, ("dynamics1",), 2)
     with pytest.raises(ValueError, match="another training"):
         TrainTask(other, str(tmp_path))()
+    # The status reads the same folder without training: the first is done, the other is named as not there.
+    from rili.experiments.status import training_status
+
+    (done,), (clash,) = training_status([spec], tmp_path), training_status([other], tmp_path)
+    assert (done.logged, done.trained, done.evaluated, done.problem) == (8, 1, 1, None)
+    assert clash.trained == 0 and "another training" in clash.problem
 
 
 # ------------------------------------------------------------------ end to end
