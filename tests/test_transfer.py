@@ -191,6 +191,25 @@ def test_exploration_schedule(tiny_agent):
         Transfer(tiny_agent, tiny_agent.make_env(partner="new"), remember_rows="yes")
 
 
+def test_the_anchor_holds_the_latent_model_near_the_trained_weights_while_exploration_lasts(tiny_agent):
+    """After each Equation 1 step the encoder and decoder move ``anchor`` of the way back to their trained weights,
+    the fraction falling to 0 over ``explore_interactions``; at 0 they fine-tune freely, as in the paper."""
+    def drift(anchor, interactions=8):
+        transfer = Transfer(copy.deepcopy(tiny_agent), tiny_agent.make_env(partner="new"), bank_size=5, seed=1,
+                            explore_interactions=100, anchor=anchor)
+        trained = transfer.latent_parameters()[0].detach().clone()  # the encoder's first layer, as trained
+        assert transfer.anchor_at(0) == anchor and transfer.anchor_at(50) == anchor / 2
+        assert transfer.anchor_at(100) == 0
+        for _ in range(interactions):
+            transfer.interact()
+        return float((transfer.latent_parameters()[0] - trained).abs().max())
+
+    free, held = drift(0.0), drift(0.5)
+    assert free > 0 and held < free / 4
+    with pytest.raises(ValueError, match=r"anchor must lie in \[0, 1\]"):
+        Transfer(tiny_agent, tiny_agent.make_env(partner="new"), anchor=1.5)
+
+
 def test_exploration_draws_among_the_decoders_best_rows(tiny_agent):
     """An exploring interaction executes one of the ``explore_top`` best-scored rows (the scores it was chosen with);
     ``explore_top=None`` draws from the whole bank, as the paper does."""
@@ -280,10 +299,13 @@ def test_transfer_options_live_in_one_config(tiny_agent):
 
     defaults = TransferConfig()
     assert (defaults.bank_size, defaults.epsilon, defaults.explore_interactions,
-            defaults.explore_top) == (40, 0.3, 50, 5)
-    # A state saved before explore_top existed explored the whole bank and goes on doing so.
+            defaults.explore_top, defaults.anchor) == (40, 0.3, 50, 5, 0.03)
+    # A state saved before explore_top existed explored the whole bank, one before anchor fine-tuned freely, and
+    # each goes on doing so.
     saved = {k: v for k, v in dataclasses.asdict(defaults).items() if k != "explore_top"}
     assert TransferConfig.saved(saved) == TransferConfig(explore_top=None)
+    saved = {k: v for k, v in dataclasses.asdict(defaults).items() if k != "anchor"}
+    assert TransferConfig.saved(saved) == TransferConfig(anchor=0.0)
     assert TransferConfig.saved(defaults.to_dict()) == defaults
     transfer = Transfer(tiny_agent, tiny_agent.make_env(partner="new"), TransferConfig(bank_size=5), epsilon=0.2)
     assert transfer.config == TransferConfig(bank_size=5, epsilon=0.2) and len(transfer.bank) == 5

@@ -9,7 +9,10 @@ Once executed, a trajectory's states in the bank are the ones the new partner pr
 an original partner merged, so the decoder went on predicting a pass for a trajectory that
 crashed every time).
 After each interaction the encoder and decoder take Equation 1 steps on the new partner's
-interactions. :func:`rili.agents.adapt.adapt` runs it beside RILI-Scratch and RILI-Resume.
+interactions; while exploration lasts, each step is followed by a pull of their weights back towards
+the trained ones (``anchor``), since the first steps on a handful of the new partner's interactions
+otherwise pull the decoder's ranking of the bank apart. :func:`rili.agents.adapt.adapt` runs it beside
+RILI-Scratch and RILI-Resume.
 
 Exploration is epsilon-greedy over the bank: with probability epsilon_i a trajectory drawn
 uniformly from the decoder's ``explore_top`` best-scored ones is executed instead of its best, where
@@ -75,6 +78,10 @@ class TransferConfig:
         remember_rows: a row already executed is scored by the mean total reward it earned with the new partner, not
             by the decoder (False: the paper's); None: where the partners keep their rule (``fixed_strategies``, Tower),
             where a row earns the same each time and the decoder kept ranking a failing one first (docs/results.md).
+        anchor: after each Equation 1 step the encoder's and decoder's weights move this fraction of the way back to
+            the trained ones, the fraction falling linearly to 0 over ``explore_interactions`` as epsilon does (0: the
+            paper's, free fine-tuning). Fitting a handful of the new partner's interactions freely made the ranking
+            worse before it got better (docs/results.md, experiment 2).
     """
 
     bank_size: int = 40
@@ -85,6 +92,7 @@ class TransferConfig:
     buffer_size: int | None = None
     refresh_bank: bool = True
     remember_rows: bool | None = None
+    anchor: float = 0.03
 
     def __post_init__(self) -> None:
         enforce_field_types(self)
@@ -100,6 +108,9 @@ class TransferConfig:
             raise ValueError(f"latent_updates must be >= 0, got {self.latent_updates}")
         if self.buffer_size is not None and self.buffer_size < 2:
             raise ValueError(f"buffer_size must be at least 2 interactions, got {self.buffer_size}")
+        if not 0.0 <= self.anchor <= 1.0:
+            raise ValueError(f"anchor must lie in [0, 1] (the fraction of the way back to the trained weights), "
+                             f"got {self.anchor}")
         if self.remember_rows not in (None, True, False):
             raise ValueError(f"remember_rows must be true, false or None (where partners keep their rule), "
                              f"got {self.remember_rows!r}")
@@ -118,9 +129,10 @@ class TransferConfig:
     def saved(cls, config: dict[str, Any]) -> "TransferConfig":
         """The options of a saved state (:meth:`Transfer.state_dict`), one of commit 7c8dfa9's or before included:
         a removed option at its old default is dropped, one in use a ValueError naming it. A state saved before
-        ``explore_top`` existed explored the whole bank, and goes on doing so."""
+        ``explore_top`` existed explored the whole bank, one saved before ``anchor`` fine-tuned freely, and each goes
+        on doing so."""
         kept = drop_removed_options(config, REMOVED_TRANSFER_OPTIONS, "the saved RILI-Transfer state")
-        return cls(**{"explore_top": None, **kept})
+        return cls(**{"explore_top": None, "anchor": 0.0, **kept})
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -172,6 +184,12 @@ class Transfer:
         # remember_rows: per bank row, its executions with the new partner and their summed (scaled) total reward
         self.row_plays = torch.zeros(len(self.bank))
         self.row_rewards = torch.zeros(len(self.bank))
+        # anchor: the encoder's and decoder's weights as trained, which the Equation 1 steps are pulled back to
+        self.anchor_weights = [p.detach().clone() for p in self.latent_parameters()]
+
+    def latent_parameters(self) -> list[torch.Tensor]:
+        """The weights RILI-Transfer adapts: the encoder's, then the decoder's."""
+        return [p for module in (self.agent.encoder, self.agent.decoder) for p in module.parameters()]
 
     @property
     def remember_rows(self) -> bool:
@@ -183,6 +201,10 @@ class Transfer:
     def epsilon_at(self, i: int) -> float:
         """Exploration probability at interaction ``i`` (0-based)."""
         return decaying_epsilon(self.config.epsilon, self.config.explore_interactions, i)
+
+    def anchor_at(self, i: int) -> float:
+        """The pull back to the trained weights after each Equation 1 step that follows interaction ``i`` (0-based)."""
+        return decaying_epsilon(self.config.anchor, self.config.explore_interactions, i)
 
     @torch.no_grad()
     def predicted_rewards(self, z: torch.Tensor) -> torch.Tensor:
@@ -238,9 +260,14 @@ class Transfer:
         losses = []
         if self.buffer.can_sample():
             agent, cfg = self.agent, self.agent.config
+            pull, weights = self.anchor_at(self.interactions_done - 1), self.latent_parameters()
             for _ in range(self.latent_updates):
                 windows = self.buffer.sample(cfg.batch_size, cfg.history, self.rng)
                 losses.append(float(agent.latent_update(windows)[2]))
+                if pull > 0:
+                    with torch.no_grad():
+                        for weight, trained in zip(weights, self.anchor_weights):
+                            weight.lerp_(trained, pull)
         return float(np.mean(losses)) if losses else float("nan")
 
     def interact(self) -> dict[str, Any]:
@@ -289,8 +316,8 @@ class Transfer:
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to continue exactly: the options, the bank, the new partner's buffer
         and environment, the random generator, the counter, and the encoder, decoder and their
-        optimiser that RILI-Transfer adapts (the frozen policy and the original buffer stay in
-        the agent's checkpoint)."""
+        optimiser that RILI-Transfer adapts, and the trained weights it pulls them back to (the
+        frozen policy and the original buffer stay in the agent's checkpoint)."""
         a = self.agent
         return {"format": STATE_FORMAT, "config": self.config.to_dict(), "seed": self.seed,
                 "latent_updates": self.latent_updates, "bank": self.bank.state_dict(),
@@ -301,7 +328,8 @@ class Transfer:
                 # The partner's state once the stream began (a reset with the seed): its next
                 # reset() continues that stream.
                 "env_state": self.env.get_partner_state() if self.interactions_done else None,
-                "row_plays": self.row_plays.clone(), "row_rewards": self.row_rewards.clone()}
+                "row_plays": self.row_plays.clone(), "row_rewards": self.row_rewards.clone(),
+                "anchor_weights": [w.clone() for w in self.anchor_weights]}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore :meth:`state_dict` into this Transfer, made for the same agent's model and environment (a state
@@ -324,6 +352,9 @@ class Transfer:
         a.latent_opt.load_state_dict(latent["latent_opt"])
         if state["env_state"] is not None:
             self.env.set_partner_state(state["env_state"])
+        if "anchor_weights" in state:  # (an older state fine-tuned freely: config.anchor is 0, the weights unused)
+            self.anchor_weights = [w.clone().to(p.device) for w, p in zip(state["anchor_weights"],
+                                                                          self.latent_parameters())]
         if "row_plays" in state:
             self.row_plays, self.row_rewards = state["row_plays"].clone(), state["row_rewards"].clone()
         else:  # an older state: its rows' rewards are in its buffer, not kept apart
