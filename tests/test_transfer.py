@@ -426,6 +426,19 @@ def test_cli_adapt_explore_top(tiny_run, tmp_path, given, saved):
     assert torch.load(out / "transfer.pt", weights_only=False)["config"]["explore_top"] == saved
 
 
+def test_cli_adapt_anchor(tiny_run, tmp_path, capsys):
+    """``--anchor A`` reaches the saved RILI-Transfer state; one out of [0, 1] is one line naming the range."""
+    out = tmp_path / "free"
+    assert main(["adapt", str(tiny_run), "--partner", "new", "--method", "transfer", "--interactions", "2",
+                 "--bank-size", "5", "--anchor", "0", "--out", str(out), "--no-progress"]) == 0
+    assert torch.load(out / "transfer.pt", weights_only=False)["config"]["anchor"] == 0.0
+    capsys.readouterr()
+    assert main(["adapt", str(tiny_run), "--partner", "new", "--method", "transfer", "--anchor", "2",
+                 "--out", str(tmp_path / "bad"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "anchor must lie in [0, 1]" in err
+
+
 def test_cli_adapt_errors(tiny_run, tmp_path, capsys):
     assert main(["adapt", str(tiny_run), "--partner", "new", "--method", "nope", "--no-progress"]) == 2
     err = capsys.readouterr().err

@@ -45,6 +45,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--latent-updates", type=int, default=defaults.latent_updates,
                         help="transfer: encoder/decoder steps after each interaction (default: the agent's "
                              "updates_per_step x H)")
+    parser.add_argument("--anchor", type=float,
+                        help=f"transfer: after each encoder/decoder step, the fraction of the way back to the trained "
+                             f"weights, fading to 0 with exploration (default {defaults.anchor}; 0: the paper's free "
+                             "fine-tuning)")
     parser.add_argument("--set", nargs="+", metavar="KEY=VALUE",
                         help="precision=float32, bfloat16 or auto: the adaptation's updates (default: the run's)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
