@@ -202,7 +202,7 @@ def test_the_anchor_holds_the_latent_model_near_the_trained_weights_while_explor
         assert transfer.anchor_at(100) == 0
         for _ in range(interactions):
             transfer.interact()
-        return float((transfer.latent_parameters()[0] - trained).abs().max())
+        return float((transfer.latent_parameters()[0].detach() - trained).abs().max())
 
     free, held = drift(0.0), drift(0.5)
     assert free > 0 and held < free / 4
