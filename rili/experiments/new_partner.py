@@ -64,6 +64,11 @@ class AdaptTask:
     def seed(self) -> int:
         return self.run  # run r seeds its adaptation with r
 
+    @property
+    def method_options(self) -> dict[str, Any]:
+        """The options this run's method takes: RILI-Transfer's, none for the others."""
+        return self.options if self.method == "transfer" else {}
+
     def describe(self) -> str:
         return f"adapt {Path(self.out_dir).name}"
 
@@ -71,21 +76,18 @@ class AdaptTask:
         from rili.agents import Agent
         from rili.agents.adapt import adapt
 
-        options = self.options if self.method == "transfer" else {}
-
         def compute() -> dict[str, Any]:
             agent = Agent.load(Path(self.run_dir) / "checkpoint.pt")
             result = adapt(agent, PARTNER, self.method, interactions=self.interactions, seed=self.seed,
-                           out=self.out_dir, progress=False, **options)
+                           out=self.out_dir, progress=False, **self.method_options)
             return {"rewards": [float(r) for r in result.rewards], "seconds": result.seconds}
 
         return reuse_or_compute(Path(self.out_dir) / DONE_FILE, self.settings(), compute)
 
     def settings(self) -> dict[str, Any]:
         """What its ``done.json`` records the run was made with; one made otherwise is made again."""
-        options = self.options if self.method == "transfer" else {}
         return {"settings": {"run": str(self.run_dir), "method": self.method, "interactions": self.interactions,
-                             "seed": self.seed, "options": options}}
+                             "seed": self.seed, "options": self.method_options}}
 
     def is_done(self) -> bool:
         """Whether its ``done.json`` holds this run's rewards."""
