@@ -317,7 +317,16 @@ def test_new_partner_end_to_end(smoke_dir):
     from rili.experiments.new_partner import METHODS, analyse_csv
 
     out = smoke_dir / "new-partner"
+    # --env circle first: its report covers Circle alone, and the full run after it adapts Circle again nowhere
+    circle = run_experiment("new-partner", budget="smoke", out=out, envs=["circle"])
+    assert set(pd.read_csv(circle["csv"])["env"]) == {"circle"}
+    circle_runs = len(METHODS) * BUDGETS["smoke"].adapt_runs
+    assert (f"adaptation runs: {circle_runs} of {circle_runs} done"
+            in experiment_status("new-partner", budget="smoke", out=out, envs=["circle"]))
+    done = sorted((out / "adapt").glob("circle-*/done.json"))
+    stamps = [path.stat().st_mtime_ns for path in done]
     paths = run_experiment("new-partner", budget="smoke", out=out)
+    assert len(done) == circle_runs and [path.stat().st_mtime_ns for path in done] == stamps
     for name in ("new-partner.csv", "new-partner.png", "new-partner.pdf", "stats.md"):
         assert (out / name).stat().st_size > 0, name
     frame = pd.read_csv(paths["csv"])
@@ -616,8 +625,11 @@ def test_experiments_refuse_unknown_recipes_and_misplaced_options(tmp_path):
         run_experiment("learning-curves", budget="smoke", out=tmp_path, recipe=["fast"])
     with pytest.raises(ValueError, match="one recipe"):
         run_experiment("changing-partners", budget="smoke", out=tmp_path, recipe=["paper", "default"])
-    with pytest.raises(ValueError, match="--env is for learning-curves"):
-        run_experiment("changing-partners", budget="smoke", out=tmp_path, envs=["circle"])
+    with pytest.raises(ValueError, match="changing-partners runs on circle, driving, robot .* not on 'tower'"):
+        run_experiment("changing-partners", budget="smoke", out=tmp_path, envs=["circle", "tower"])
+    with pytest.raises(ValueError, match="--env is not for user-study"):
+        run_experiment("user-study", budget="smoke", out=tmp_path, envs=["tower"])
+    assert not any(tmp_path.iterdir())  # refused before anything was made
     with pytest.raises(ValueError, match="unknown environment 'chess'"):
         run_experiment("learning-curves", budget="smoke", out=tmp_path, envs=["chess"])
 

@@ -28,8 +28,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="train at most S seeds of one training together, as a population in one batched "
                              "update (default: all the seeds; 1: each alone)")
     parser.add_argument("--env", nargs="+", metavar="ENV",
-                        help="learning-curves only: circle, driving, robot, tower, or an environment of your own "
-                             "(module:Class)")
+                        help="learning-curves: circle, driving, robot, tower, or an environment of your own "
+                             "(module:Class; default circle); changing-partners, new-partner: some of circle, "
+                             "driving, robot (default: all three)")
     parser.add_argument("--set", nargs="+", metavar="KEY=VALUE",
                         help="precision=float32, bfloat16 or auto: every training's updates (default float32)")
     parser.add_argument("--status", action="store_true",

@@ -38,7 +38,8 @@ def run_experiment(name: str, budget: str = "quick", seeds: int | None = None, j
     experiments) to ``<out>/../runs``. ``seeds`` defaults to the budget's (per environment where it has
     ``env_seeds``); given, it holds on every environment. ``recipe``: the training
     recipe of every agent (default: :data:`~rili.agents.config.DEFAULT_RECIPE`); ``learning-curves``
-    takes several and ``envs`` (default: Circle). ``population_size``: the most seeds of one
+    takes several and ``envs`` (default: Circle; any environment); ``changing-partners`` and ``new-partner`` take
+    ``envs``, some of Circle, Driving and Robot (default: all three), and a later run with more reuses the work done. ``population_size``: the most seeds of one
     training trained together as a population (default: all; 1: every training alone). ``precision``: every
     agent's (:class:`~rili.agents.config.AgentConfig`; None: the budget's, float32). It is part of each training's
     configuration, so trainings of another precision in ``runs`` are not reused (an error names them).
@@ -53,6 +54,8 @@ def run_experiment(name: str, budget: str = "quick", seeds: int | None = None, j
     if name == "learning-curves":
         return learning_curves.run(b, n_seeds, ctx, command=command, envs=tuple(envs or ("circle",)),
                                    recipes=tuple(recipes))
+    if envs:  # a subset of experiment 1's or 2's environments (_settings checked it)
+        return modules[name].run(b, n_seeds, ctx, command=command, envs=tuple(envs))
     return modules[name].run(b, n_seeds, ctx, command=command)
 
 
@@ -70,11 +73,12 @@ def experiment_status(name: str, budget: str = "quick", seeds: int | None = None
     b, n_seeds, recipes = _settings(name, budget, seeds, recipe, envs, None, precision)
     out_path, runs_path = folders(name, budget, out, runs)
     adaptations = None
+    paper_envs = tuple(envs or changing_partners.ENVS)
     if name == "changing-partners":
-        specs = changing_partners.train_specs(b, n_seeds)
+        specs = changing_partners.train_specs(b, n_seeds, paper_envs)
     elif name == "new-partner":
-        specs = new_partner.training_specs(b, n_seeds)
-        tasks = new_partner.adapt_tasks(b, n_seeds, out_path, runs_path)
+        specs = new_partner.training_specs(b, n_seeds, paper_envs)
+        tasks = new_partner.adapt_tasks(b, n_seeds, out_path, runs_path, paper_envs)
         adaptations = (sum(task.is_done() for task in tasks), len(tasks))
     elif name == "user-study":
         specs = user_study.train_specs(b, n_seeds)
@@ -109,8 +113,15 @@ def _settings(name: str, budget: str, seeds: int | None, recipe: Sequence[str] |
     if population_size is not None and population_size < 1:
         raise ValueError(f"--population-size must be at least 1, got {population_size}")
     if name != "learning-curves":
+        if envs and name == "user-study":
+            raise ValueError("--env is not for user-study: it runs on Tower alone")
         if envs:
-            raise ValueError("--env is for learning-curves; the paper's experiments fix their environments")
+            from rili.experiments.changing_partners import ENVS
+
+            unknown = [env for env in envs if env not in ENVS]
+            if unknown:
+                raise ValueError(f"{name} runs on {', '.join(ENVS)} (their new partners are built in), not on "
+                                 f"{', '.join(map(repr, unknown))}; --env picks some of them")
         b = dataclasses.replace(b, agent={**b.agent, "recipe": recipes[0] if recipes else DEFAULT_RECIPE})
     elif not recipes:
         recipes = ["paper", DEFAULT_RECIPE]

@@ -81,12 +81,13 @@ class UpperBoundTask:
             self.env, self.partner, self.settings, env_kwargs={}, seed=EVAL_SEED)})["costs"]
 
 
-def run(budget: Budget, seeds: int, ctx: Context, command: str = "") -> dict[str, Any]:
-    """Train, evaluate, plan, then write the CSVs, the figure and stats.md into ``ctx.out``."""
-    specs = train_specs(budget, seeds)
+def run(budget: Budget, seeds: int, ctx: Context, command: str = "", envs: tuple[str, ...] = ENVS) -> dict[str, Any]:
+    """Train, evaluate, plan, then write the CSVs, the figure and stats.md into ``ctx.out``; ``envs``: a subset of
+    :data:`ENVS` (the report covers those alone; a later run with all of them reuses every training)."""
+    specs = train_specs(budget, seeds, envs)
     # Longest first, so parallel workers finish together: Robot, then by interactions.
     specs.sort(key=lambda s: (s.env != "robot", -s.interactions))
-    bounds = [UpperBoundTask(env, partner, budget.planner[env], str(ctx.out)) for env in ENVS for partner in DYNAMICS]
+    bounds = [UpperBoundTask(env, partner, budget.planner[env], str(ctx.out)) for env in envs for partner in DYNAMICS]
     trained, planned = run_trainings(specs, ctx.runs, ctx.jobs, ctx.address, ctx.population_size, extra=bounds)
     rows, bound_rows = [], []
     for result in trained:
@@ -106,7 +107,7 @@ def run(budget: Budget, seeds: int, ctx: Context, command: str = "") -> dict[str
         probe.setdefault((result["env"], result["algorithm"]), []).append(final_probe_r2(result["run_dir"]))
     report = analyse(frame, bound, probe)
     wall = {r["name"]: round(r["seconds"], 1) for r in trained}
-    text = (f"# Experiment 1: changing partners (budget `{budget.name}`, {budget.seeds_text(ENVS, seeds)})\n\n"
+    text = (f"# Experiment 1: changing partners (budget `{budget.name}`, {budget.seeds_text(envs, seeds)})\n\n"
             f"Training interactions: {budget.train_interactions}; agent overrides: `{budget.agent}`; "
             f"evaluation interactions per dynamics: {budget.eval_interactions}.\n\n{report}"
             + footer(ctx, command or f"rili experiment {NAME} --budget {budget.name} --seeds {seeds}",

@@ -94,26 +94,29 @@ class AdaptTask:
         return read_if_matching(Path(self.out_dir) / DONE_FILE, self.settings()) is not None
 
 
-def training_specs(budget: Budget, seeds: int) -> list[TrainSpec]:
+def training_specs(budget: Budget, seeds: int, envs: tuple[str, ...] = ENVS) -> list[TrainSpec]:
     """The agents experiment 2 adapts: experiment 1's RILI ones."""
-    return train_specs(budget, seeds, methods=("rili",))
+    return train_specs(budget, seeds, envs, methods=("rili",))
 
 
-def adapt_tasks(budget: Budget, seeds: int, out: str | Path, runs: str | Path) -> list[AdaptTask]:
+def adapt_tasks(budget: Budget, seeds: int, out: str | Path, runs: str | Path,
+                envs: tuple[str, ...] = ENVS) -> list[AdaptTask]:
     """Experiment 2's adaptation runs: ``budget.adapt_runs`` per environment and method, run r adapting the agent of
     seed r mod the environment's seeds, each kept in ``out/adapt/``; the slow ones (Scratch and Resume train, Robot
     most) first."""
-    agents = {(spec.env, spec.seed): str(Path(runs) / spec.name) for spec in training_specs(budget, seeds)}
+    agents = {(spec.env, spec.seed): str(Path(runs) / spec.name) for spec in training_specs(budget, seeds, envs)}
     tasks = [AdaptTask(env, method, r, agents[(env, r % budget.seeds_for(env, seeds))], budget.adapt_interactions,
                        str(Path(out) / "adapt" / f"{env}-{method}-r{r}"), dict(budget.transfer))
-             for env in ENVS for method in METHODS for r in range(budget.adapt_runs)]
+             for env in envs for method in METHODS for r in range(budget.adapt_runs)]
     return sorted(tasks, key=lambda t: (t.method == "transfer", t.env != "robot"))
 
 
-def run(budget: Budget, seeds: int, ctx: Context, command: str = "") -> dict[str, Any]:
-    """Make sure experiment 1's RILI agents exist (training any that are missing), adapt, report."""
-    trained, _ = run_trainings(training_specs(budget, seeds), ctx.runs, ctx.jobs, ctx.address, ctx.population_size)
-    tasks = adapt_tasks(budget, seeds, ctx.out, ctx.runs)
+def run(budget: Budget, seeds: int, ctx: Context, command: str = "", envs: tuple[str, ...] = ENVS) -> dict[str, Any]:
+    """Make sure experiment 1's RILI agents exist (training any that are missing), adapt, report; ``envs``: a subset
+    of :data:`ENVS` (the report covers those alone; a later run with all of them reuses every run)."""
+    trained, _ = run_trainings(training_specs(budget, seeds, envs), ctx.runs, ctx.jobs, ctx.address,
+                               ctx.population_size)
+    tasks = adapt_tasks(budget, seeds, ctx.out, ctx.runs, envs)
     results = run_tasks(tasks, jobs=ctx.jobs, address=ctx.address)
     rows = []
     for task, result in zip(tasks, results):
@@ -125,7 +128,7 @@ def run(budget: Budget, seeds: int, ctx: Context, command: str = "") -> dict[str
     plot(frame, ctx.out / NAME)
     text = (f"# Experiment 2: new partner (budget `{budget.name}`, {budget.adapt_runs} runs per method, "
             f"{budget.adapt_interactions} interactions)\n\nThe RILI agents of experiment 1 "
-            f"({budget.seeds_text(ENVS, seeds)}, {budget.train_interactions} training interactions) meet each "
+            f"({budget.seeds_text(envs, seeds)}, {budget.train_interactions} training interactions) meet each "
             f"environment's `new` partner. RILI-Transfer options: `{budget.transfer}`.\n\n{analyse(frame)}"
             + footer(ctx, command or f"rili experiment {NAME} --budget {budget.name} --seeds {seeds}",
                      {"training": training_cpu_seconds([r["run_dir"] for r in trained]),
