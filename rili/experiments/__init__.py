@@ -39,8 +39,9 @@ def run_experiment(name: str, budget: str = "quick", seeds: int | None = None, j
     ``env_seeds``); given, it holds on every environment. ``recipe``: the training
     recipe of every agent (default: :data:`~rili.agents.config.DEFAULT_RECIPE`); ``learning-curves``
     takes several and ``envs`` (default: Circle; any environment); ``changing-partners`` and ``new-partner`` take
-    ``envs``, some of Circle, Driving and Robot (default: all three), and a later run with more reuses the work done. ``population_size``: the most seeds of one
-    training trained together as a population (default: all; 1: every training alone). ``precision``: every
+    ``envs``, some of Circle, Driving and Robot (default: all three; a later run with more reuses the work done).
+    ``population_size``: the most seeds of one training trained together as a population (default: all; 1: every
+    training alone). ``precision``: every
     agent's (:class:`~rili.agents.config.AgentConfig`; None: the budget's, float32). It is part of each training's
     configuration, so trainings of another precision in ``runs`` are not reused (an error names them).
     """
@@ -54,8 +55,8 @@ def run_experiment(name: str, budget: str = "quick", seeds: int | None = None, j
     if name == "learning-curves":
         return learning_curves.run(b, n_seeds, ctx, command=command, envs=tuple(envs or ("circle",)),
                                    recipes=tuple(recipes))
-    if envs:  # a subset of experiment 1's or 2's environments (_settings checked it)
-        return modules[name].run(b, n_seeds, ctx, command=command, envs=tuple(envs))
+    if envs:  # some of experiment 1's or 2's environments (_settings checked them), each once
+        return modules[name].run(b, n_seeds, ctx, command=command, envs=tuple(dict.fromkeys(envs)))
     return modules[name].run(b, n_seeds, ctx, command=command)
 
 
@@ -73,7 +74,7 @@ def experiment_status(name: str, budget: str = "quick", seeds: int | None = None
     b, n_seeds, recipes = _settings(name, budget, seeds, recipe, envs, None, precision)
     out_path, runs_path = folders(name, budget, out, runs)
     adaptations = None
-    paper_envs = tuple(envs or changing_partners.ENVS)
+    paper_envs = tuple(dict.fromkeys(envs or changing_partners.ENVS)) if name != "learning-curves" else ()
     if name == "changing-partners":
         specs = changing_partners.train_specs(b, n_seeds, paper_envs)
     elif name == "new-partner":
@@ -115,7 +116,7 @@ def _settings(name: str, budget: str, seeds: int | None, recipe: Sequence[str] |
     if name != "learning-curves":
         if envs and name == "user-study":
             raise ValueError("--env is not for user-study: it runs on Tower alone")
-        if envs:
+        if envs:  # some of experiments 1 and 2's
             from rili.experiments.changing_partners import ENVS
 
             unknown = [env for env in envs if env not in ENVS]
