@@ -85,8 +85,9 @@ def run(budget: Budget, seeds: int, ctx: Context, command: str = "", envs: tuple
     """Train, evaluate, plan, then write the CSVs, the figure and stats.md into ``ctx.out``; ``envs``: a subset of
     :data:`ENVS` (the report covers those alone; a later run with all of them reuses every training)."""
     specs = train_specs(budget, seeds, envs)
-    # Longest first, so parallel workers finish together: Robot, then by interactions.
-    specs.sort(key=lambda s: (s.env != "robot", -s.interactions))
+    # Longest first, so parallel workers finish together: Robot, then by interactions; RILI before the other methods
+    # (the slowest, and experiment 2 adapts its agents: with --env it can start on them while the others train).
+    specs.sort(key=lambda s: (s.env != "robot", -s.interactions, s.algorithm != "rili"))
     bounds = [UpperBoundTask(env, partner, budget.planner[env], str(ctx.out)) for env in envs for partner in DYNAMICS]
     trained, planned = run_trainings(specs, ctx.runs, ctx.jobs, ctx.address, ctx.population_size, extra=bounds)
     rows, bound_rows = [], []
